@@ -1,0 +1,52 @@
+"""One-off renders for the command line: a single binaural RIR written to a WAV file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from activerir.io import atomic_path
+from activerir.scenes.scene import Scene
+
+
+def check_navigable_point(scene: Scene, xy: np.ndarray, what: str) -> None:
+    """ValueError naming the point unless it is finite and above a floor inside the scene."""
+    from activerir.scenes.navgrid import _floor_hits
+
+    p = np.asarray(xy, dtype=np.float64)
+    if not np.isfinite(p).all():
+        raise ValueError(f"{what} {tuple(p)} is not finite")
+    lo, hi = scene.bounds[0, :2], scene.bounds[1, :2]
+    if ((p < lo) | (p > hi)).any():
+        raise ValueError(f"{what} {tuple(p.round(3))} is outside the scene bounds "
+                         f"{tuple(lo.round(2))}..{tuple(hi.round(2))}")
+    ok, _ = _floor_hits(scene, p[None], 1.5, 0.0)
+    if not ok[0]:
+        raise ValueError(f"{what} {tuple(p.round(3))} is not above a floor in free space "
+                         f"(inside furniture or outside the rooms?)")
+
+
+def render_rir_wav(scene: Scene, source: tuple[float, ...], receiver: tuple[float, ...],
+                   out: str | Path, profile: str = "cpu", rays: int | None = None,
+                   seconds: float = 1.0) -> Path:
+    """Render the RIR from ``source`` (x, y) to ``receiver`` (x, y, theta in degrees)."""
+    from scipy.io import wavfile
+
+    from activerir.acoustics.engine import AcousticSimulator, EngineConfig
+    from activerir.acoustics.spectrogram import SAMPLE_RATE
+    from activerir.data.profiles import get_data_profile
+
+    src = np.asarray(source, dtype=np.float64)
+    rcv = np.asarray(receiver, dtype=np.float64)
+    check_navigable_point(scene, src, "source")
+    check_navigable_point(scene, rcv[:2], "receiver")
+    prof = get_data_profile(profile)
+    cfg = EngineConfig(indirect_rays=rays or prof.indirect_rays,
+                       length=int(round(seconds * SAMPLE_RATE)))
+    sim = AcousticSimulator(scene, cfg)
+    wave = sim.render(src[None], np.array([[rcv[0], rcv[1], np.deg2rad(rcv[2])]]))[0]
+    out = Path(out)
+    with atomic_path(out, suffix=".wav") as tmp:
+        wavfile.write(tmp, SAMPLE_RATE, np.ascontiguousarray(wave.T.astype(np.float32)))
+    return out

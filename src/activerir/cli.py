@@ -1,0 +1,152 @@
+"""The ``activerir`` command: one sub-command per entry point, each with a typed config.
+
+Every run logs its resolved config (as JSON) so that it can be replayed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+from activerir.cliargs import add_dataclass_args, from_args
+from activerir.io import to_jsonable
+
+
+@dataclass(frozen=True)
+class BuildDataArgs:
+    """activerir build-data"""
+
+    split: str = "train"  # train, val or test
+    profile: str = "cpu"  # dataset profile: tiny, cpu or paper
+    root: str = "data"  # dataset root folder
+    num_scenes: int | None = None  # build only the first N scenes of the split
+    workers: int = 1  # scenes built in parallel (processes)
+    shard: str = "0/1"  # RANK/WORLD: build every WORLD-th scene starting at RANK
+    threads: int = 0  # engine threads per worker (0: cores / workers)
+
+
+@dataclass(frozen=True)
+class ShowSceneArgs:
+    """activerir show-scene"""
+
+    scene: str  # a scene name (e.g. train-0003), a saved scene .npz, or a mesh file
+    out: str = "scene.png"  # output PNG
+    profile: str = "cpu"  # dataset profile whose scenes are meant (tiny names differ)
+    views: int = 4  # sample RGB-D views to show
+
+
+@dataclass(frozen=True)
+class RirArgs:
+    """activerir rir"""
+
+    scene: str  # a scene name, a saved scene .npz, or a mesh file
+    source: tuple[float, ...] = ()  # X,Y of the omnidirectional source (m)
+    receiver: tuple[float, ...] = ()  # X,Y,THETA_DEG of the binaural receiver
+    out: str = "rir.wav"  # output WAV (2 channels, left first, 16 kHz)
+    profile: str = "cpu"  # dataset profile: sets engine rays and RIR length
+    rays: int | None = None  # indirect rays (default: the profile's)
+    seconds: float = 1.0  # RIR length written
+
+
+@dataclass(frozen=True)
+class DemoArgs:
+    """activerir demo"""
+
+    out: str = "demo_out"  # output folder
+    root: str = ".cache/data"  # dataset root for the tiny dataset
+
+
+def _print_config(name: str, cfg: object) -> None:
+    print(f"[activerir {name}] config: {json.dumps(to_jsonable(cfg), sort_keys=True)}",
+          file=sys.stderr)
+
+
+def cmd_build_data(a: BuildDataArgs) -> int:
+    from activerir.data.build import BuildConfig, build_split
+
+    try:
+        rank, world = (int(x) for x in a.shard.split("/"))
+    except ValueError:
+        raise SystemExit(f"--shard must be RANK/WORLD like 0/4, got {a.shard!r}") from None
+    cfg = BuildConfig(split=a.split, profile=a.profile, root=a.root, num_scenes=a.num_scenes,
+                      workers=a.workers, shard=(rank, world), threads=a.threads)
+    paths = build_split(cfg)
+    size = sum(p.stat().st_size for p in paths if p.exists())
+    print(json.dumps({"split": a.split, "profile": a.profile, "scenes": len(paths),
+                      "bytes": size}))
+    return 0
+
+
+def cmd_show_scene(a: ShowSceneArgs) -> int:
+    from activerir.scenes.resolve import resolve_scene
+    from activerir.vision.show import show_scene
+
+    scene = resolve_scene(a.scene, profile=a.profile)
+    path = show_scene(scene, a.out, views=a.views)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_rir(a: RirArgs) -> int:
+    from activerir.acoustics.render import render_rir_wav
+    from activerir.scenes.resolve import resolve_scene
+
+    if len(a.source) != 2 or len(a.receiver) != 3:
+        raise SystemExit("need --source X,Y and --receiver X,Y,THETA_DEG")
+    scene = resolve_scene(a.scene, profile=a.profile)
+    path = render_rir_wav(scene, a.source, a.receiver, a.out, profile=a.profile, rays=a.rays,
+                          seconds=a.seconds)
+    print(f"wrote {path}")
+    return 0
+
+
+def cmd_demo(a: DemoArgs) -> int:
+    from activerir.demo import run_demo
+
+    run_demo(a.out, a.root)
+    return 0
+
+
+COMMANDS: dict[str, tuple[type, Callable[..., int], str, tuple[str, ...]]] = {
+    "build-data": (BuildDataArgs, cmd_build_data, "build the per-scene dataset", ()),
+    "show-scene": (ShowSceneArgs, cmd_show_scene, "draw a scene and sample views", ("scene",)),
+    "rir": (RirArgs, cmd_rir, "render one binaural RIR to a WAV file", ()),
+    "demo": (DemoArgs, cmd_demo, "the main job on the embedded tiny default", ()),
+}
+
+
+def _register_extra() -> None:
+    """Sub-commands of later pipeline stages, added when their modules exist."""
+    import importlib
+
+    for mod in ("activerir.bench", "activerir.agents.cli", "activerir.training.cli",
+                "activerir.evaluation.cli"):
+        try:
+            m = importlib.import_module(mod)
+        except ModuleNotFoundError as exc:
+            if exc.name and exc.name.startswith("activerir"):
+                continue
+            raise
+        COMMANDS.update(m.COMMANDS)
+
+
+def main(argv: list[str] | None = None) -> int:
+    _register_extra()
+    parser = argparse.ArgumentParser(prog="activerir", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, (cls, _fn, help_text, positional) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        add_dataclass_args(p, cls, positional)
+    ns = parser.parse_args(argv)
+    cls, fn, _, _ = COMMANDS[ns.command]
+    cfg = from_args(cls, ns)
+    _print_config(ns.command, cfg)
+    return fn(cfg)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,219 @@
+"""Build the per-scene dataset: scene, navigation graph, RGB-D and echo at every pose, fixed
+evaluation queries, a training query pool, and a second render for the engine's noise floor.
+
+One file per scene under ``<root>/<profile>/<split>/<scene>.npz``, written atomically with a
+format version and config hash. A build resumes: a scene whose file is present with the right
+hash is skipped; a stale or corrupt one is rebuilt. Scenes are built in parallel worker
+processes and can be sharded across machines (``shard=(rank, world)``).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from activerir.data.profiles import DataProfile, get_data_profile
+from activerir.data.scene_data import DATA_FORMAT_VERSION, DATA_KIND, SceneData
+from activerir.io import StaleFileError, config_hash, read_header, save_archive
+from activerir.scenes.splits import SceneSpec, split_specs
+
+#: bump when what a build writes changes meaning (forces a rebuild of old files)
+BUILD_VERSION = 1
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """One dataset build (``activerir build-data``)."""
+
+    split: str = "train"  # train, val or test
+    profile: str = "cpu"  # dataset profile: tiny, cpu or paper
+    root: str = "data"  # output folder
+    num_scenes: int | None = None  # build only the first N scenes of the split
+    workers: int = 1  # parallel scene builds (processes)
+    shard: tuple[int, int] = (0, 1)  # (rank, world): this process builds scenes[rank::world]
+    threads: int = 0  # engine threads per worker (0: cores / workers)
+    progress: bool = True  # show a progress bar
+
+
+def split_dir(root: str | Path, profile: str, split: str) -> Path:
+    return Path(root) / profile / split
+
+
+def scene_config(spec: SceneSpec, profile: DataProfile) -> dict[str, object]:
+    """Everything that decides a scene file's content (hashed into the file)."""
+    from activerir.acoustics.engine import EngineConfig
+    from activerir.scenes.navgrid import NavConfig
+    from activerir.vision.camera import CameraConfig
+
+    return {
+        "build_version": BUILD_VERSION,
+        "spec": asdict(spec),
+        "profile": asdict(profile),
+        "engine": asdict(_engine_config(profile, threads=1)) | {"threads": None},
+        "camera": asdict(CameraConfig(size=profile.image_size)),
+        "nav": asdict(NavConfig(spacing=profile.nav_spacing)),
+        "engine_defaults": asdict(EngineConfig()),
+    }
+
+
+def _engine_config(profile: DataProfile, threads: int):  # -> EngineConfig
+    from activerir.acoustics.engine import EngineConfig
+    from activerir.acoustics.spectrogram import get_profile
+
+    return EngineConfig(indirect_rays=profile.indirect_rays, threads=threads,
+                        length=get_profile(profile.spec_profile).raw_length)
+
+
+def _draw_queries(rng: np.random.Generator, nodes: np.ndarray, n: int
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """Queries uniform over (source node, receiver node, heading), as FS-RIR samples them."""
+    src = nodes[rng.integers(len(nodes), size=n)]
+    rcv_xy = nodes[rng.integers(len(nodes), size=n)]
+    theta = rng.integers(4, size=n) * (np.pi / 2)
+    return src.astype(np.float64), np.column_stack([rcv_xy, theta])
+
+
+def build_scene(spec: SceneSpec, profile: DataProfile, out_path: Path, threads: int = 0,
+                scene_dir: Path | None = None) -> dict[str, float]:
+    """Build one scene's file; returns timings (s)."""
+    from activerir.acoustics.engine import AcousticSimulator
+    from activerir.scenes.generator import generate_scene
+    from activerir.scenes.navgrid import NavConfig, build_navgrid
+    from activerir.vision.camera import CameraConfig, RGBDCamera
+
+    t0 = time.perf_counter()
+    cfg = scene_config(spec, profile)
+    h = config_hash(cfg)
+    scene = generate_scene(spec.seed, kind=spec.kind, area=spec.area, name=spec.name)
+    if scene_dir is not None:
+        scene.save(scene_dir / spec.name)
+    grid = build_navgrid(scene, NavConfig(spacing=profile.nav_spacing))
+    t_scene = time.perf_counter()
+
+    poses = np.column_stack([np.repeat(grid.nodes, 4, axis=0),
+                             np.tile(np.arange(4) * (np.pi / 2), grid.num_nodes)])
+    cam = RGBDCamera(scene, CameraConfig(size=profile.image_size))
+    rgb, depth = cam.render_batch(poses)
+    s = profile.image_size
+    rgb = rgb.reshape(grid.num_nodes, 4, s, s, 3)
+    depth = depth.reshape(grid.num_nodes, 4, s, s).astype(np.float16)
+    t_vision = time.perf_counter()
+
+    rng = np.random.default_rng([spec.seed, 7])  # queries depend on the scene seed only
+    eval_src, eval_rcv = _draw_queries(rng, grid.nodes, profile.num_eval_queries)
+    pool_src, pool_rcv = _draw_queries(rng, grid.nodes, profile.num_pool_queries)
+    sim = AcousticSimulator(scene, _engine_config(profile, threads))
+    echo = sim.echoes(poses).reshape(grid.num_nodes, 4, 2, -1)
+    eval_wave = sim.render(eval_src, eval_rcv)
+    pool_wave = sim.render(pool_src, pool_rcv)
+    noise_wave = sim.render(eval_src, eval_rcv)  # an independent second render
+    t_audio = time.perf_counter()
+
+    from activerir.acoustics.spectrogram import stft_l1, stft_mag
+
+    noise_floor = float(stft_l1(stft_mag(noise_wave, profile.spec_profile),
+                                stft_mag(eval_wave, profile.spec_profile)).mean())
+    meta = {
+        "scene_id": spec.name, "dataset_profile": profile.name,
+        "spec_profile": profile.spec_profile, "scene_digest": scene.digest(),
+        "scene_kind": scene.kind, "scene_seed": scene.seed, "floor_area": scene.floor_area,
+        "num_nodes": grid.num_nodes, "noise_floor_stft_l1": noise_floor,
+        "ray_efficiency": float(getattr(sim, "ray_efficiency", float("nan"))),
+        "timings": {"scene_s": t_scene - t0, "vision_s": t_vision - t_scene,
+                    "audio_s": t_audio - t_vision},
+        "config": cfg,
+    }
+    f16 = np.float16
+    save_archive(out_path, {
+        "nodes": grid.nodes, "neighbors": grid.neighbors, "geodesic": grid.geodesic.astype(
+            np.float32), "rgb": rgb, "depth": depth, "echo": echo.astype(f16),
+        "eval_src": eval_src, "eval_rcv": eval_rcv, "eval_wave": eval_wave.astype(f16),
+        "pool_src": pool_src, "pool_rcv": pool_rcv, "pool_wave": pool_wave.astype(f16),
+        "noise_wave": noise_wave.astype(f16),
+    }, meta, kind=DATA_KIND, version=DATA_FORMAT_VERSION, cfg_hash=h, compress=True)
+    return {"total_s": time.perf_counter() - t0, **meta["timings"]}
+
+
+def is_current(path: Path, spec: SceneSpec, profile: DataProfile) -> bool:
+    """True if ``path`` holds this scene built with this exact config (and is readable)."""
+    if not path.exists():
+        return False
+    try:
+        header = read_header(path)
+    except StaleFileError:
+        return False
+    return (header.get("format_version") == DATA_FORMAT_VERSION
+            and header.get("config_hash") == config_hash(scene_config(spec, profile)))
+
+
+def _build_one(args: tuple[SceneSpec, DataProfile, str, int, str]) -> tuple[str, dict[str, float]]:
+    spec, profile, out, threads, scene_dir = args
+    return spec.name, build_scene(spec, profile, Path(out), threads, Path(scene_dir))
+
+
+def build_split(config: BuildConfig, log: Callable[[str], None] = print) -> list[Path]:
+    """Build (or resume) a split; returns the paths of all its scene files of this shard."""
+    profile = get_data_profile(config.profile)
+    n = config.num_scenes if config.num_scenes is not None else profile.scenes_in(config.split)
+    specs = split_specs(config.split, n, tiny=profile.tiny_scenes)
+    rank, world = config.shard
+    if not (0 <= rank < world):
+        raise ValueError(f"shard {rank}/{world}: expected 0 <= rank < world")
+    specs = specs[rank::world]
+    out_dir = split_dir(config.root, profile.name, config.split)
+    scene_dir = Path(config.root) / profile.name / "scenes"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    scene_dir.mkdir(parents=True, exist_ok=True)
+    paths = [out_dir / f"{s.name}.npz" for s in specs]
+    todo = [(s, p) for s, p in zip(specs, paths, strict=True) if not is_current(p, s, profile)]
+    log(f"{config.split}/{profile.name}: {len(specs)} scenes, {len(specs) - len(todo)} "
+        f"up to date, {len(todo)} to build -> {out_dir}")
+    if not todo:
+        return paths
+    workers = max(1, min(config.workers, len(todo)))
+    threads = config.threads or max(1, (os.cpu_count() or 1) // workers)
+    jobs = [(s, profile, str(p), threads, str(scene_dir)) for s, p in todo]
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(jobs), desc=f"build {config.split}", unit="scene",
+               disable=not config.progress)
+    try:
+        if workers == 1:
+            for job in jobs:
+                name, t = _build_one(job)
+                bar.set_postfix_str(f"{name} {t['total_s']:.1f}s")
+                bar.update()
+        else:
+            with mp.get_context("spawn").Pool(workers) as pool:
+                for name, t in pool.imap_unordered(_build_one, jobs):
+                    bar.set_postfix_str(f"{name} {t['total_s']:.1f}s")
+                    bar.update()
+    finally:
+        bar.close()
+    return paths
+
+
+def load_split(split: str, profile: str = "cpu", root: str | Path = "data",
+               num_scenes: int | None = None) -> list[SceneData]:
+    """Load a built split; a clear error says how to build it if it is missing or stale."""
+    prof = get_data_profile(profile)
+    n = num_scenes if num_scenes is not None else prof.scenes_in(split)
+    specs = split_specs(split, n, tiny=prof.tiny_scenes)
+    out_dir = split_dir(root, prof.name, split)
+    hint = f"run: activerir build-data --split {split} --profile {prof.name} --root {root}"
+    scenes = []
+    for spec in specs:
+        path = out_dir / f"{spec.name}.npz"
+        if not path.exists():
+            raise FileNotFoundError(f"{path} is missing; {hint}")
+        try:
+            scenes.append(SceneData.load(path, cfg_hash=config_hash(scene_config(spec, prof))))
+        except StaleFileError as exc:
+            raise StaleFileError(f"{exc}; {hint}") from exc
+    return scenes

@@ -1,0 +1,53 @@
+"""Dataset build profiles: ``tiny`` (tests), ``cpu`` (the default dataset), ``paper``.
+
+A profile is one typed config; the three presets differ only in their values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+
+@dataclass(frozen=True)
+class DataProfile:
+    """What one dataset build renders per scene."""
+
+    name: str
+    spec_profile: str  # spectrogram profile the waveforms are cut for
+    image_size: int  # RGB-D resolution stored per (node, heading)
+    indirect_rays: int  # engine indirect rays per RIR
+    num_eval_queries: int  # fixed evaluation queries per scene (the paper's K = 60)
+    num_pool_queries: int  # training query pool per scene
+    tiny_scenes: bool = False  # small scenes for tests
+    num_scenes: tuple[int, int, int] = (56, 10, 12)  # train / val / test
+    nav_spacing: float = 1.0
+
+    def scenes_in(self, split: str) -> int:
+        splits = ("train", "val", "test")
+        if split not in splits:
+            raise ValueError(f"unknown split {split!r}; expected one of {splits}")
+        return self.num_scenes[splits.index(split)]
+
+
+DATA_PROFILES: dict[str, DataProfile] = {
+    "tiny": DataProfile("tiny", spec_profile="cpu", image_size=64, indirect_rays=100,
+                        num_eval_queries=60, num_pool_queries=200, tiny_scenes=True,
+                        num_scenes=(2, 1, 1)),
+    "cpu": DataProfile("cpu", spec_profile="cpu", image_size=64, indirect_rays=500,
+                       num_eval_queries=60, num_pool_queries=1000),
+    "paper": DataProfile("paper", spec_profile="paper", image_size=128, indirect_rays=1000,
+                         num_eval_queries=60, num_pool_queries=1000),
+}
+
+
+def get_data_profile(name: str | DataProfile, **overrides: object) -> DataProfile:
+    """A named profile, with field overrides (e.g. ``num_pool_queries=2000``)."""
+    if isinstance(name, DataProfile):
+        base = name
+    else:
+        try:
+            base = DATA_PROFILES[name]
+        except KeyError:
+            raise KeyError(f"unknown dataset profile {name!r}; known: "
+                           f"{', '.join(DATA_PROFILES)}") from None
+    return replace(base, **overrides) if overrides else base  # type: ignore[arg-type]

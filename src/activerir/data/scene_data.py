@@ -1,0 +1,103 @@
+"""One scene's dataset entry, as every consumer (environment, renderer training, evaluation)
+reads it. Written by :mod:`activerir.data.build`.
+
+Conventions: Z up, metres; a heading index k in 0..3 means theta = k * 90 degrees, heading 0
+facing +x, counter-clockwise positive. Waveforms are binaural (left ear first), 16 kHz,
+``profile.raw_length`` samples, float16 on disk.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from activerir.acoustics.spectrogram import SpecProfile, get_profile
+from activerir.io import load_archive
+
+DATA_FORMAT_VERSION = 1
+DATA_KIND = "activerir-scene-data"
+
+
+@dataclass(eq=False)
+class SceneData:
+    """Everything precomputed for one scene.
+
+    Attributes:
+        scene_id: the scene's name (e.g. ``train-0003``).
+        dataset_profile: ``tiny``, ``cpu`` or ``paper`` (the build profile).
+        spec_profile: the spectrogram profile name the waveforms are cut for.
+        nodes: (Nn, 2) navigation node positions (x, y).
+        neighbors: (Nn, 4) index of the node one step ahead at heading k, or -1 (no edge).
+        geodesic: (Nn, Nn) shortest-path distance in metres over the graph.
+        rgb: (Nn, 4, H, W, 3) uint8 view at each (node, heading).
+        depth: (Nn, 4, H, W) float16 metres, 0 where nothing was hit within range.
+        echo: (Nn, 4, 2, L) float16 echo (source = receiver at the agent) at each pose.
+        eval_src, eval_rcv, eval_wave: the fixed evaluation queries: (K, 2) source xy,
+            (K, 3) receiver x, y, theta (radians), (K, 2, L) ground-truth RIR.
+        pool_src, pool_rcv, pool_wave: the training query pool, same layout.
+        noise_wave: (K, 2, L) a second independent render of the evaluation queries, for the
+            engine's noise floor.
+        meta: build config, config hash, scene digest, floor area, timings.
+    """
+
+    scene_id: str
+    dataset_profile: str
+    spec_profile: str
+    nodes: np.ndarray
+    neighbors: np.ndarray
+    geodesic: np.ndarray
+    rgb: np.ndarray
+    depth: np.ndarray
+    echo: np.ndarray
+    eval_src: np.ndarray
+    eval_rcv: np.ndarray
+    eval_wave: np.ndarray
+    pool_src: np.ndarray
+    pool_rcv: np.ndarray
+    pool_wave: np.ndarray
+    noise_wave: np.ndarray
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    ARRAYS = ("nodes", "neighbors", "geodesic", "rgb", "depth", "echo", "eval_src", "eval_rcv",
+              "eval_wave", "pool_src", "pool_rcv", "pool_wave", "noise_wave")
+
+    @property
+    def profile(self) -> SpecProfile:
+        return get_profile(self.spec_profile)
+
+    @property
+    def num_nodes(self) -> int:
+        return len(self.nodes)
+
+    @property
+    def image_size(self) -> int:
+        return int(self.rgb.shape[2])
+
+    @cached_property
+    def echo_poses(self) -> np.ndarray:
+        """(Nn * 4, 3) x, y, theta of every echo, in the order of ``echo.reshape(-1, 2, L)``."""
+        xy = np.repeat(self.nodes, 4, axis=0)
+        theta = np.tile(np.arange(4) * (np.pi / 2), self.num_nodes)
+        return np.column_stack([xy, theta])
+
+    def node_at(self, xy: np.ndarray | tuple[float, float], tol: float = 1e-3) -> int:
+        """Index of the node at ``xy``; ValueError naming the point if there is none."""
+        d = np.linalg.norm(self.nodes - np.asarray(xy, dtype=np.float64)[None], axis=1)
+        i = int(np.argmin(d))
+        if d[i] > tol:
+            raise ValueError(f"{self.scene_id}: no navigation node at {tuple(np.round(xy, 3))}"
+                             f" (nearest {tuple(self.nodes[i])})")
+        return i
+
+    @classmethod
+    def load(cls, path: str | Path, cfg_hash: str | None = None) -> SceneData:
+        arrays, header = load_archive(path, kind=DATA_KIND, version=DATA_FORMAT_VERSION,
+                                      cfg_hash=cfg_hash)
+        meta = header["meta"]
+        return cls(scene_id=meta["scene_id"], dataset_profile=meta["dataset_profile"],
+                   spec_profile=meta["spec_profile"], meta=meta,
+                   **{k: arrays[k] for k in cls.ARRAYS})

@@ -1,0 +1,34 @@
+"""Shared fixtures: the real tiny dataset, built once by the project's own builder.
+
+The build is cached under ``.cache/test-data`` (hash-checked like every build: a stale or
+corrupt file is rebuilt, never used), so a second test run starts at once.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+TEST_DATA = Path(os.environ.get("ACTIVERIR_TEST_DATA", ROOT / ".cache" / "test-data"))
+
+
+@pytest.fixture(scope="session")
+def tiny_root() -> Path:
+    """Root folder holding the tiny dataset's train, val and test splits."""
+    from activerir.data.build import BuildConfig, build_split
+
+    for split in ("train", "val", "test"):
+        build_split(BuildConfig(split=split, profile="tiny", root=str(TEST_DATA), progress=False),
+                    log=lambda _msg: None)
+    return TEST_DATA
+
+
+@pytest.fixture(scope="session")
+def tiny_data(tiny_root: Path):
+    """The tiny dataset as {split: list[SceneData]}."""
+    from activerir.data.build import load_split
+
+    return {s: load_split(s, "tiny", tiny_root) for s in ("train", "val", "test")}
