@@ -16,14 +16,14 @@ def check_navigable_point(scene: Scene, xy: np.ndarray, what: str) -> None:
 
     p = np.asarray(xy, dtype=np.float64)
     if not np.isfinite(p).all():
-        raise ValueError(f"{what} {tuple(p)} is not finite")
+        raise ValueError(f"{what} {tuple(p.tolist())} is not finite")
     lo, hi = scene.bounds[0, :2], scene.bounds[1, :2]
     if ((p < lo) | (p > hi)).any():
-        raise ValueError(f"{what} {tuple(p.round(3))} is outside the scene bounds "
-                         f"{tuple(lo.round(2))}..{tuple(hi.round(2))}")
+        raise ValueError(f"{what} {tuple(p.round(3).tolist())} is outside the scene bounds "
+                         f"{tuple(lo.round(2).tolist())}..{tuple(hi.round(2).tolist())}")
     ok, _ = _floor_hits(scene, p[None], 1.5, 0.0)
     if not ok[0]:
-        raise ValueError(f"{what} {tuple(p.round(3))} is not above a floor in free space "
+        raise ValueError(f"{what} {tuple(p.round(3).tolist())} is not above a floor in free space "
                          f"(inside furniture or outside the rooms?)")
 
 

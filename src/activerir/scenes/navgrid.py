@@ -70,8 +70,8 @@ class NavGrid:
         d = np.linalg.norm(self.nodes - p[None], axis=1)
         i = int(np.argmin(d))
         if d[i] > tol:
-            raise ValueError(f"position {tuple(p.round(3))} is not a navigation node "
-                             f"(nearest node: {tuple(self.nodes[i].round(3))})")
+            raise ValueError(f"position {tuple(p.round(3).tolist())} is not a navigation node "
+                             f"(nearest node: {tuple(self.nodes[i].round(3).tolist())})")
         return i
 
 

@@ -19,13 +19,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import cached_property
 
 import numpy as np
 
-# Import the Embree backend explicitly: trimesh silently falls back to its slow pure-numpy ray
-# caster when embreex is missing, and this import fails loudly instead.
-from trimesh.ray.ray_pyembree import RayMeshIntersector
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
 
 from activerir.scenes.materials import TEXTURES, get_material
 from activerir.scenes.scene import Scene
@@ -99,8 +97,8 @@ class RGBDCamera:
         config: camera geometry and shading.
     """
 
-    #: Rays per Embree call in :meth:`render_batch`; bounds memory for long pose lists
-    #: (about 100 bytes of scratch per ray) while keeping calls large.
+    #: Rays per Embree call in :meth:`render_batch`; bounds scratch memory for long pose lists
+    #: (about 150 bytes per ray) while keeping the calls large.
     max_rays_per_call: int = 1 << 20
 
     def __init__(self, scene: Scene, config: CameraConfig = CameraConfig()) -> None:
@@ -111,38 +109,38 @@ class RGBDCamera:
         if not z0 < config.height < z1:
             raise ValueError(f"camera height {config.height} m lies outside the scene's vertical "
                              f"extent ({z0:.3f}, {z1:.3f}); lower CameraConfig.height")
-        self.intersector = RayMeshIntersector(scene.mesh)
+        # Embree works in float32: shift the mesh so coordinates stay small (imported scans can
+        # sit far from the origin) and keep the shift to apply to the ray origins.
+        self._shift = self.bounds[0].astype(np.float64)
+        self._embree = rtcore_scene.EmbreeScene()
+        TriangleMesh(scene=self._embree,
+                     vertices=(scene.vertices - self._shift).astype(np.float32),
+                     indices=scene.faces.astype(np.int32))
 
         right, up = pixel_directions(config)
         norm = np.sqrt(1.0 + right**2 + up**2)
-        # Unit ray components in the camera frame; z-depth = distance / norm.
+        # Unit ray components in the camera frame; z-depth = distance along the ray / norm.
         self._fwd = (1.0 / norm).ravel().astype(np.float32)
         self._right = (right / norm).ravel().astype(np.float32)
         self._up = (up / norm).ravel().astype(np.float32)
-        self._norm = norm.ravel().astype(np.float32)
+        self._inv_norm = (1.0 / norm).ravel().astype(np.float32)
+        # Embree stops a ray at this distance, so anything beyond max_depth reads as a miss.
+        self._max_dist = (config.max_depth * norm).ravel().astype(np.float32)
 
+        # One row per face, gathered once per ray: unit normal, base colour, texture, plane axes.
         tri = scene.vertices[scene.faces]  # (F, 3, 3)
         normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
-        self._face_normal = normal.astype(np.float32)
-        self._face_offset = np.einsum("ij,ij->i", normal, tri[:, 0]).astype(np.float32)
         mats = [get_material(m) for m in scene.materials]
-        mat_color = np.array([m.color for m in mats], dtype=np.float32).reshape(-1, 3)
-        mat_texture = np.array([TEXTURES.index(m.texture) for m in mats], dtype=np.int8)
-        self._face_color = mat_color[scene.face_material]
-        self._face_texture = mat_texture[scene.face_material]
+        mat_color = np.array([m.color for m in mats], dtype=np.float64).reshape(-1, 3)
+        mat_texture = np.array([TEXTURES.index(m.texture) for m in mats], dtype=np.float64)
         # Texture plane of each face: the two world axes least aligned with its normal, the
-        # vertical one second, so bricks lie in rows and wood grain runs horizontally on walls.
-        dominant = np.argmax(np.abs(normal), axis=1)
-        plane_axes = np.array([[1, 2], [0, 2], [0, 1]], dtype=np.int64)
-        self._face_axes = plane_axes[dominant]
-
-    @cached_property
-    def uses_embree(self) -> bool:
-        """True when rays go through Embree (always, unless trimesh changed its backend)."""
-        from embreex.rtcore_scene import EmbreeScene
-
-        return isinstance(getattr(self.intersector._scene, "scene", None), EmbreeScene)
+        # vertical one second, so bricks lie in rows and wood grain runs level on walls.
+        dominant = np.argmax(np.abs(normal), axis=1).astype(np.float64)
+        self._face_table = np.column_stack([
+            normal, mat_color[scene.face_material], mat_texture[scene.face_material], dominant,
+        ]).astype(np.float32)  # (F, 8): nx ny nz r g b texture dominant-axis
+        self._face_texture = mat_texture[scene.face_material].astype(np.int64)
 
     # ------------------------------------------------------------------ rendering
     def render(self, x: float, y: float, theta: float) -> tuple[np.ndarray, np.ndarray]:
@@ -163,8 +161,8 @@ class RGBDCamera:
         for pose in poses:
             check_pose(pose, self.bounds)
         n_pix = self.config.size**2
-        rgb = np.zeros((len(poses), n_pix, 3), dtype=np.uint8)
-        depth = np.zeros((len(poses), n_pix), dtype=np.float32)
+        rgb = np.empty((len(poses), n_pix, 3), dtype=np.uint8)
+        depth = np.empty((len(poses), n_pix), dtype=np.float32)
         step = max(1, self.max_rays_per_call // n_pix)
         for start in range(0, len(poses), step):
             chunk = slice(start, start + step)
@@ -183,52 +181,48 @@ class RGBDCamera:
         dirs[..., 0] = self._fwd * c + self._right * s
         dirs[..., 1] = self._fwd * s - self._right * c
         dirs[..., 2] = self._up
-        eye = np.empty((n, 3), dtype=np.float32)
-        eye[:, :2] = poses[:, :2]
-        eye[:, 2] = cfg.height
-        origins = np.broadcast_to(eye[:, None, :], dirs.shape).reshape(-1, 3)
+        eye = np.column_stack([poses[:, :2], np.full(n, cfg.height)]) - self._shift
+        origins = np.repeat(eye.astype(np.float32), n_pix, axis=0)  # (N*P, 3)
         dirs = dirs.reshape(-1, 3)
+        hit = self._embree.run(origins, dirs, dists=np.tile(self._max_dist, n), output=1)
 
-        tri = self.intersector.intersects_first(origins, dirs)
-        ray = np.flatnonzero(tri >= 0)
-        tri = tri[ray]
-        frame = ray // n_pix
-        pixel = ray - frame * n_pix
-        d = dirs[ray]
-        normal = self._face_normal[tri]
-        # Distance along the unit ray to the hit face's plane (Embree told us which face).
-        cos_view = np.einsum("ij,ij->i", normal, d)
-        with np.errstate(divide="ignore", invalid="ignore"):  # grazing hits are dropped below
-            dist = (self._face_offset[tri] - np.einsum("ij,ij->i", normal, eye[frame])) / cos_view
-        z = dist / self._norm[pixel]
-        keep = (z > 0.0) & (z <= cfg.max_depth)
-        ray, tri, frame, d, dist, z = ray[keep], tri[keep], frame[keep], d[keep], dist[keep], z[keep]
-        cos_view = np.abs(cos_view[keep])
-        depth = np.zeros(n * n_pix, dtype=np.float32)
-        depth[ray] = z
+        tri = hit["primID"]  # -1 for a miss within max range
+        dist = hit["tfar"]
+        missed = tri < 0
+        # Misses index the last face here and are blanked at the end; cheaper than compacting.
+        face = self._face_table[tri]  # (N*P, 8)
+        depth = (dist.reshape(n, n_pix) * self._inv_norm).ravel()
 
-        point = eye[frame] + d * dist[:, None]
-        color = self._surface_color(point, tri)
+        # Hit points in world coordinates (undo the shift).
+        point = origins + dirs * dist[:, None]
+        point += self._shift.astype(np.float32)
+        color = face[:, 3:6].copy()
+        self._paint(point, face[:, 7].astype(np.int8), tri, missed, color)
+        cos_view = np.abs(np.einsum("ij,ij->i", face[:, :3], dirs))
         shade = (cfg.ambient + (1.0 - cfg.ambient) * cos_view) / (1.0 + dist / cfg.falloff_m)
         color *= shade[:, None]
-        rgb = np.zeros((n * n_pix, 3), dtype=np.uint8)
-        rgb[ray] = np.clip(color + 0.5, 0.0, 255.0).astype(np.uint8)
+        color += 0.5  # round to nearest below
+        np.clip(color, 0.0, 255.0, out=color)
+        rgb = color.astype(np.uint8)
+        rgb[missed] = 0
+        depth[missed] = 0.0
         return rgb.reshape(n, n_pix, 3), depth.reshape(n, n_pix)
 
-    def _surface_color(self, point: np.ndarray, tri: np.ndarray) -> np.ndarray:
-        """Textured material colour (M, 3) float32 at world hit points (M, 3) on faces (M,)."""
-        axes = self._face_axes[tri]
-        u = np.take_along_axis(point, axes[:, :1], axis=1)[:, 0]
-        v = np.take_along_axis(point, axes[:, 1:], axis=1)[:, 0]
-        color = self._face_color[tri]
+    def _paint(self, point: np.ndarray, dominant: np.ndarray, tri: np.ndarray,
+               missed: np.ndarray, color: np.ndarray) -> None:
+        """Apply each face's texture to the base colours (M, 3) at world hit points (M, 3)."""
+        x, y, z = point[:, 0], point[:, 1], point[:, 2]
+        u = np.where(dominant == 0, y, x)  # in-plane horizontal coordinate
+        v = np.where(dominant == 2, y, z)  # in-plane vertical coordinate (y on floors)
         kind = self._face_texture[tri]
-        for k in np.unique(kind):
+        kind[missed] = TEXTURES.index("plain")
+        counts = np.bincount(kind, minlength=len(TEXTURES))
+        for k in np.flatnonzero(counts):
             name = TEXTURES[k]
             if name == "plain":
                 continue
-            sel = np.flatnonzero(kind == k)
+            sel = np.flatnonzero(kind == k) if counts[k] < len(kind) else slice(None)
             color[sel] = _TEXTURE_FUNCS[name](u[sel], v[sel], color[sel])
-        return color
 
 
 # ---------------------------------------------------------------------- procedural textures

@@ -1,0 +1,45 @@
+"""``make demo``: the main job end to end on the embedded tiny default.
+
+Builds the tiny dataset (cached, hash-checked), draws a scene, renders one binaural RIR, and
+runs the agents and renderers that exist on it, writing everything under one folder.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+
+def run_demo(out: str | Path, root: str | Path) -> dict[str, object]:
+    from activerir.acoustics.render import render_rir_wav
+    from activerir.data.build import BuildConfig, build_split, load_split
+    from activerir.io import write_json_atomic
+    from activerir.scenes.resolve import resolve_scene
+    from activerir.vision.show import show_scene
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    for split in ("train", "val", "test"):
+        build_split(BuildConfig(split=split, profile="tiny", root=str(root)))
+    test = load_split("test", "tiny", root)
+    scene_data = test[0]
+    scene = resolve_scene(scene_data.scene_id, profile="tiny")
+    summary: dict[str, object] = {"scene": scene.name, "floor_area_m2": round(scene.floor_area, 1)}
+    summary["scene_png"] = str(show_scene(scene, out / "scene.png"))
+    nodes = scene_data.nodes
+    far = np.argmax(np.linalg.norm(nodes - nodes[0], axis=1))
+    src, rcv = nodes[0], nodes[far]
+    summary["rir_wav"] = str(render_rir_wav(scene, tuple(src), (rcv[0], rcv[1], 90.0),
+                                            out / "rir.wav", profile="tiny"))
+    summary["source"], summary["receiver"] = src.tolist(), [*rcv.tolist(), 90.0]
+    try:
+        from activerir.demo_stages import run_stages
+    except ModuleNotFoundError:
+        pass
+    else:
+        summary.update(run_stages(out, root))
+    write_json_atomic(out / "summary.json", summary)
+    print(json.dumps(summary, indent=2))
+    return summary

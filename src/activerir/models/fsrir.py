@@ -1,0 +1,345 @@
+"""FS-RIR, the few-shot transformer renderer (Majumder et al., NeurIPS 2022) ActiveRIR uses.
+
+Each context sample gives two tokens: a visual one (a ResNet on RGB/255 + depth) and an echo
+one (a ResNet on the echo's 2-channel log-magnitude spectrogram); each token is the
+concatenation [feature | pose encoding | learned modality tag] projected to ``d_model``. Poses
+are relative to the first context pose (see :mod:`activerir.models.encoding`). A transformer
+encoder builds the acoustic context; each query pose becomes a token that a transformer
+decoder lets attend to the context and to itself only (a diagonal self-attention mask), so
+queries are independent and any number of them can be predicted in one pass with the encoder
+run once. A transposed-convolution decoder turns each query token into a 2 x F x T
+spectrogram read as log magnitude.
+
+Two presets of one config: ``paper`` (ResNet-18 encoders, d_model 1024, 6 + 6 layers, the
+paper's 256 x 259 spectrograms, 128 x 128 images) and ``cpu`` (default; small enough to be the
+inner loop of the RL reward and to train on 2 cores). ``tiny`` is for tests.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from activerir.acoustics.spectrogram import get_profile, log_mag
+from activerir.env.acoustic_model import Context, Queries
+from activerir.models.encoding import PoseEncoding, relative_pose5
+from activerir.models.resnet import NORMS, ResNet, norm2d
+
+VISUAL, ECHO = 0, 1  # modality tag indices
+
+
+@dataclass(frozen=True)
+class FSRIRConfig:
+    """Architecture of an FS-RIR renderer (defaults: the ``cpu`` preset)."""
+
+    preset: str = "cpu"
+    """name of the preset this config came from (recorded in checkpoints)"""
+    spec_profile: str = "cpu"
+    """spectrogram profile of the echoes it reads and the spectrograms it predicts"""
+    image_size: int = 64
+    """square side the RGB-D views are resized to (area interpolation)"""
+    max_depth: float = 10.0
+    """depth is divided by this (m), putting typical indoor depth in [0, 1]"""
+    use_visual: bool = True
+    """False drops the visual tokens (an echo-only renderer)"""
+    enc_widths: tuple[int, ...] = (16, 32, 64, 128)
+    """ResNet stage widths of the visual and echo encoders"""
+    enc_blocks: tuple[int, ...] = (1, 1, 1, 1)
+    """basic blocks per ResNet stage"""
+    enc_stem_kernel: int = 5
+    """ResNet stem kernel (7 in ResNet-18)"""
+    norm: str = "group"
+    """normalisation in the CNNs: batch, group (batch-independent; for DDP) or none"""
+    d_model: int = 128
+    """transformer width"""
+    n_heads: int = 4
+    """attention heads"""
+    enc_layers: int = 2
+    """transformer encoder layers"""
+    dec_layers: int = 2
+    """transformer decoder layers"""
+    ffn: int = 256
+    """transformer feed-forward width"""
+    dropout: float = 0.0
+    """transformer dropout"""
+    pose_freqs: tuple[float, ...] = (4.0, 2.0, 1.0, 0.5, 0.25)
+    """sin/cos frequencies (rad per metre) of the four relative position numbers"""
+    heading_harmonics: int = 4
+    """sin(k dθ), cos(k dθ) for k = 1..this encode the heading difference"""
+    tag_dim: int = 8
+    """size of the learned modality tag"""
+    dec_start: tuple[int, int] = (8, 5)
+    """(freq, time) grid the spectrogram decoder starts from"""
+    dec_channels: tuple[int, ...] = (32, 32, 16, 16, 8)
+    """decoder channels at the start grid and after each x2 transposed convolution"""
+    dec_out_kernel: int = 1
+    """kernel of the last convolution to 2 channels"""
+    out_bias_init: float = -6.0
+    """initial output log magnitude (about a typical RIR bin's), so training starts near data"""
+
+    def __post_init__(self) -> None:
+        get_profile(self.spec_profile)  # raises with the known names
+        if self.d_model % self.n_heads:
+            raise ValueError(f"d_model {self.d_model} must be divisible by n_heads {self.n_heads}")
+        if self.norm not in NORMS:
+            raise ValueError(f"norm {self.norm!r} must be one of {NORMS}")
+        if len(self.enc_widths) != len(self.enc_blocks):
+            raise ValueError(f"enc_widths {self.enc_widths} and enc_blocks {self.enc_blocks} "
+                             "need one entry per stage")
+        if len(self.dec_channels) < 2:
+            raise ValueError(f"dec_channels {self.dec_channels}: need the start channels and at "
+                             "least one upsampling")
+
+    @property
+    def spec_shape(self) -> tuple[int, int, int]:
+        return get_profile(self.spec_profile).shape
+
+    @classmethod
+    def preset_config(cls, name: str, **overrides: object) -> FSRIRConfig:
+        """The named preset (``paper``, ``cpu`` or ``tiny``), with field overrides."""
+        presets = {
+            "cpu": {},
+            "paper": dict(spec_profile="paper", image_size=128, enc_widths=(64, 128, 256, 512),
+                          enc_blocks=(2, 2, 2, 2), enc_stem_kernel=7, norm="batch", d_model=1024,
+                          n_heads=8, enc_layers=6, dec_layers=6, ffn=2048, dropout=0.1,
+                          pose_freqs=(1.0, 0.1, 0.01, 0.001), heading_harmonics=4,
+                          dec_start=(4, 4), dec_channels=(64, 64, 64, 32, 32, 16, 16),
+                          dec_out_kernel=3),
+            "tiny": dict(image_size=32, enc_widths=(8, 16), enc_blocks=(1, 1), enc_stem_kernel=3,
+                         d_model=32, n_heads=2, enc_layers=1, dec_layers=1, ffn=64,
+                         dec_channels=(16, 8, 8, 8, 4)),
+        }
+        if name not in presets:
+            raise ValueError(f"unknown FS-RIR preset {name!r}; known: {', '.join(presets)}")
+        return cls(preset=name, **{**presets[name], **overrides})  # type: ignore[arg-type]
+
+
+def prepare_images(rgb: np.ndarray | torch.Tensor, depth: np.ndarray | torch.Tensor, size: int,
+                   max_depth: float = 10.0) -> torch.Tensor:
+    """Views as network input: uint8 rgb (..., H, W, 3) and depth (..., H, W) metres ->
+    (..., 4, size, size) float32, channels r, g, b in [0, 1] and depth / max_depth."""
+    rgb_t = torch.as_tensor(rgb)
+    depth_t = torch.as_tensor(depth, dtype=torch.float32)
+    if rgb_t.shape[-1] != 3 or rgb_t.shape[:-1] != depth_t.shape:
+        raise ValueError(f"rgb must be (..., H, W, 3) and depth (..., H, W) with the same H, W; "
+                         f"got {tuple(rgb_t.shape)} and {tuple(depth_t.shape)}")
+    lead, (h, w) = rgb_t.shape[:-3], rgb_t.shape[-3:-1]
+    x = torch.cat([rgb_t.to(torch.float32).movedim(-1, -3) / 255.0,
+                   (depth_t / max_depth)[..., None, :, :]], dim=-3)  # (..., 4, H, W)
+    if (h, w) != (size, size):
+        x = F.interpolate(x.reshape(-1, 4, h, w), size=(size, size), mode="area")
+        x = x.reshape(*lead, 4, size, size)
+    return x
+
+
+class SpecDecoder(nn.Module):
+    """(N, d_model) tokens -> (N, 2, F, T) log magnitude: a linear map to a small grid, then
+    x2 transposed convolutions (kernel 4) with norm + ReLU, then a convolution to 2 channels,
+    cropped (or edge-padded) to F x T."""
+
+    def __init__(self, cfg: FSRIRConfig) -> None:
+        super().__init__()
+        _, self.n_freq, self.n_frames = cfg.spec_shape
+        self.start = cfg.dec_start
+        c0 = cfg.dec_channels[0]
+        self.fc = nn.Linear(cfg.d_model, c0 * cfg.dec_start[0] * cfg.dec_start[1])
+        ups: list[nn.Module] = []
+        for c_in, c_out in zip(cfg.dec_channels[:-1], cfg.dec_channels[1:], strict=True):
+            ups += [nn.ConvTranspose2d(c_in, c_out, 4, stride=2, padding=1, bias=False),
+                    norm2d(cfg.norm, c_out), nn.ReLU(inplace=True)]
+        self.ups = nn.Sequential(*ups)
+        k = cfg.dec_out_kernel
+        self.out = nn.Conv2d(cfg.dec_channels[-1], 2, k, padding=k // 2)
+        nn.init.constant_(self.out.bias, cfg.out_bias_init)
+        scale = 2 ** (len(cfg.dec_channels) - 1)
+        self.grid = (cfg.dec_start[0] * scale, cfg.dec_start[1] * scale)
+        if self.grid[0] < self.n_freq:
+            raise ValueError(f"decoder grid {self.grid} has fewer than {self.n_freq} frequency "
+                             "rows: enlarge dec_start or add a dec_channels entry")
+
+    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        n = tokens.shape[0]
+        h = F.relu(self.fc(tokens)).view(n, -1, *self.start)  # (N, c0, f0, t0)
+        h = self.out(self.ups(h))  # (N, 2, f0 * 2^n, t0 * 2^n)
+        h = h[:, :, : self.n_freq, : self.n_frames]  # (N, 2, F, <=T)
+        if h.shape[-1] < self.n_frames:  # the paper's 256-wide grid is 3 frames short of 259
+            h = F.pad(h, (0, self.n_frames - h.shape[-1]), mode="replicate")
+        return h  # (N, 2, F, T)
+
+
+class FSRIR(nn.Module):
+    """The FS-RIR renderer; :meth:`predict` implements the AcousticModel protocol."""
+
+    def __init__(self, config: FSRIRConfig | None = None) -> None:
+        super().__init__()
+        cfg = config or FSRIRConfig()
+        self.config = cfg
+        self.spec_profile = cfg.spec_profile
+        self.pose_enc = PoseEncoding(cfg.pose_freqs, cfg.heading_harmonics)
+        feat = cfg.enc_widths[-1]
+        self.visual_enc = (ResNet(4, cfg.enc_widths, cfg.enc_blocks, cfg.enc_stem_kernel, cfg.norm)
+                           if cfg.use_visual else None)
+        self.echo_enc = ResNet(2, cfg.enc_widths, cfg.enc_blocks, cfg.enc_stem_kernel, cfg.norm)
+        self.tags = nn.Embedding(2, cfg.tag_dim)
+        self.ctx_proj = nn.Linear(feat + self.pose_enc.out_dim + cfg.tag_dim, cfg.d_model)
+        self.query_proj = nn.Linear(self.pose_enc.out_dim, cfg.d_model)
+        enc_layer = nn.TransformerEncoderLayer(cfg.d_model, cfg.n_heads, cfg.ffn, cfg.dropout,
+                                               batch_first=True)
+        self.encoder = nn.TransformerEncoder(enc_layer, cfg.enc_layers,
+                                             norm=nn.LayerNorm(cfg.d_model),
+                                             enable_nested_tensor=False)
+        dec_layer = nn.TransformerDecoderLayer(cfg.d_model, cfg.n_heads, cfg.ffn, cfg.dropout,
+                                               batch_first=True)
+        self.decoder = nn.TransformerDecoder(dec_layer, cfg.dec_layers,
+                                             norm=nn.LayerNorm(cfg.d_model))
+        self.spec_decoder = SpecDecoder(cfg)
+
+    # ----------------------------------------------------------------------------- training API
+    def forward(self, ctx_rgbd: torch.Tensor | None, ctx_echo: torch.Tensor,
+                ctx_pose: torch.Tensor, ctx_mask: torch.Tensor, q_src: torch.Tensor,
+                q_rcv: torch.Tensor) -> torch.Tensor:
+        """Batched prediction of log-magnitude spectrograms.
+
+        Args:
+            ctx_rgbd: (B, C, 4, H, W) views from :func:`prepare_images` (resized here if H, W
+                differ from the preset's); may be None when ``use_visual`` is False.
+            ctx_echo: (B, C, 2, F, T) echo log magnitudes (:func:`log_mag`).
+            ctx_pose: (B, C, 3) x, y, theta of each sample (scene frame).
+            ctx_mask: (B, C) bool, True for real samples; padding must come after them, so
+                sample 0 (the pose reference) is always real.
+            q_src: (B, K, 2) query source xy.
+            q_rcv: (B, K, 3) query receiver x, y, theta.
+
+        Returns:
+            (B, K, 2, F, T) predicted log magnitude.
+        """
+        cfg = self.config
+        b, c = ctx_mask.shape
+        k = q_src.shape[1]
+        spec = cfg.spec_shape
+        if tuple(ctx_echo.shape) != (b, c, *spec):
+            raise ValueError(f"ctx_echo must be (B, C, {spec}) for spectrogram profile "
+                             f"{cfg.spec_profile!r}, got {tuple(ctx_echo.shape)}")
+        if tuple(ctx_pose.shape) != (b, c, 3) or tuple(q_rcv.shape) != (b, k, 3) \
+                or tuple(q_src.shape) != (b, k, 2):
+            raise ValueError(f"poses must be ctx (B, C, 3), q_src (B, K, 2), q_rcv (B, K, 3); got "
+                             f"{tuple(ctx_pose.shape)}, {tuple(q_src.shape)}, "
+                             f"{tuple(q_rcv.shape)}")
+        if not bool(ctx_mask[:, 0].all()):
+            raise ValueError("every batch item needs at least one context sample, at index 0 "
+                             f"(ctx_mask[:, 0] = {ctx_mask[:, 0].tolist()})")
+        valid = ctx_mask.reshape(b * c)  # (B*C,)
+        ref = ctx_pose[:, 0]  # (B, 3)
+        pose_enc = self.pose_enc(relative_pose5(ctx_pose[..., :2], ctx_pose, ref))  # (B, C, P)
+
+        tokens = [self._tokens(self.echo_enc, ctx_echo.reshape(b * c, *spec), valid, pose_enc,
+                               ECHO)]  # (B, C, d)
+        if self.visual_enc is not None:
+            if ctx_rgbd is None:
+                raise ValueError("this renderer uses visual tokens: pass ctx_rgbd")
+            size = cfg.image_size
+            if ctx_rgbd.shape[:3] != (b, c, 4):
+                raise ValueError(f"ctx_rgbd must be (B, C, 4, H, W), got {tuple(ctx_rgbd.shape)}")
+            imgs = ctx_rgbd.reshape(b * c, 4, *ctx_rgbd.shape[-2:])  # (B*C, 4, H, W)
+            if imgs.shape[-2:] != (size, size):
+                imgs = F.interpolate(imgs, size=(size, size), mode="area")
+            tokens.insert(0, self._tokens(self.visual_enc, imgs, valid, pose_enc, VISUAL))
+        ctx = torch.cat(tokens, dim=1)  # (B, M*C, d), M modalities
+        pad = ~ctx_mask.repeat(1, len(tokens))  # (B, M*C) True = ignore
+        memory = self.encoder(ctx, src_key_padding_mask=pad)  # (B, M*C, d)
+
+        q = self.query_proj(self.pose_enc(relative_pose5(q_src, q_rcv, ref)))  # (B, K, d)
+        # each query may attend to itself only: no query-query interaction
+        only_self = ~torch.eye(k, dtype=torch.bool, device=q.device)  # (K, K) True = blocked
+        h = self.decoder(q, memory, tgt_mask=only_self, memory_key_padding_mask=pad)  # (B, K, d)
+        out = self.spec_decoder(h.reshape(b * k, -1))  # (B*K, 2, F, T)
+        return out.view(b, k, *spec)
+
+    def _tokens(self, encoder: nn.Module, x: torch.Tensor, valid: torch.Tensor,
+                pose_enc: torch.Tensor, tag: int) -> torch.Tensor:
+        """Context tokens of one modality: (B*C, ...) inputs -> (B, C, d_model).
+
+        Only real samples go through the CNN (padding would otherwise cost time and, with
+        BatchNorm, shift the batch statistics)."""
+        b, c, _ = pose_enc.shape
+        feats = encoder(x[valid])  # (V, feat), V real samples
+        full = feats.new_zeros(b * c, feats.shape[1])
+        full[valid] = feats
+        full = full.view(b, c, -1)  # (B, C, feat)
+        tag_emb = self.tags.weight[tag].expand(b, c, -1)  # (B, C, tag_dim)
+        return self.ctx_proj(torch.cat([full, pose_enc, tag_emb], dim=-1))  # (B, C, d)
+
+    # --------------------------------------------------------------------- AcousticModel API
+    def context_tensors(self, context: Context) -> dict[str, torch.Tensor]:
+        """A checked Context as a batch of one: the ctx_* arguments of :meth:`forward`."""
+        cfg = self.config
+        spec = cfg.spec_shape
+        n = len(context)
+        echo = np.asarray(context.echo_mag)
+        if echo.shape != (n, *spec):
+            raise ValueError(f"context echoes are {echo.shape}; this renderer reads spectrogram "
+                             f"profile {cfg.spec_profile!r}: expected ({n}, {spec})")
+        if not np.isfinite(echo).all() or (echo < 0).any():
+            raise ValueError("context echo magnitudes must be finite and >= 0 (got NaN, inf or "
+                             "negative values)")
+        rgb, depth = np.asarray(context.rgb), np.asarray(context.depth)
+        if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[-1] != 3:
+            raise ValueError(f"context rgb must be (C, H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+        if not np.isfinite(depth).all():
+            raise ValueError("context depth contains NaN or inf")
+        dev = next(self.parameters()).device
+        out = {
+            "ctx_echo": log_mag(torch.as_tensor(echo, dtype=torch.float32))[None].to(dev),
+            "ctx_pose": torch.as_tensor(context.poses, dtype=torch.float32)[None].to(dev),
+            "ctx_mask": torch.ones(1, n, dtype=torch.bool, device=dev),
+            "ctx_rgbd": None,
+        }
+        if cfg.use_visual:
+            out["ctx_rgbd"] = prepare_images(rgb, depth, cfg.image_size, cfg.max_depth)[None]
+            out["ctx_rgbd"] = out["ctx_rgbd"].to(dev)
+        return out
+
+    def predict(self, context: Context, queries: Queries) -> np.ndarray:
+        """(K, 2, F, T) float32 linear-magnitude spectrograms, one per query (eval, no grad)."""
+        ctx = self.context_tensors(context)
+        dev = ctx["ctx_echo"].device
+        q_src = torch.as_tensor(queries.src, dtype=torch.float32, device=dev)[None]  # (1, K, 2)
+        q_rcv = torch.as_tensor(queries.rcv, dtype=torch.float32, device=dev)[None]  # (1, K, 3)
+        if len(queries) == 0:
+            return np.zeros((0, *self.config.spec_shape), dtype=np.float32)
+        was_training = self.training
+        self.eval()
+        try:
+            with torch.inference_mode():
+                pred = self(q_src=q_src, q_rcv=q_rcv, **ctx)  # (1, K, 2, F, T)
+        finally:
+            self.train(was_training)
+        return torch.exp(pred[0]).cpu().numpy().astype(np.float32)
+
+    def check_compatible(self, spec_profile: str) -> None:
+        """Raise unless this renderer reads and predicts spectrogram profile ``spec_profile``."""
+        check_profile(self.config, spec_profile)
+
+
+def check_profile(config: FSRIRConfig, spec_profile: str) -> None:
+    """ValueError naming both profiles when a renderer config does not match the data's."""
+    if get_profile(spec_profile).name != config.spec_profile:
+        raise ValueError(
+            f"renderer preset {config.preset!r} uses spectrogram profile "
+            f"{config.spec_profile!r}, but the data uses {spec_profile!r}: use a checkpoint "
+            "trained on this data's profile or rebuild the data with the renderer's profile")
+
+
+def config_from_dict(d: dict) -> FSRIRConfig:
+    """Rebuild a config saved with dataclasses.asdict (lists back to tuples)."""
+    names = {f.name for f in dataclasses.fields(FSRIRConfig)}
+    unknown = set(d) - names
+    if unknown:
+        raise ValueError(f"unknown FS-RIR config fields {sorted(unknown)}: the checkpoint was "
+                         "written by another version of activerir")
+    return FSRIRConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})

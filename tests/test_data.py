@@ -1,0 +1,80 @@
+"""The dataset builder: content, determinism, resume, stale and corrupt files, shards."""
+
+from __future__ import annotations
+
+import shutil
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from activerir.data.build import BuildConfig, build_split, is_current, load_split, split_dir
+from activerir.data.profiles import get_data_profile
+from activerir.io import StaleFileError
+from activerir.scenes.splits import split_specs
+
+
+def test_tiny_dataset_content(tiny_data):
+    prof = get_data_profile("tiny")
+    for split, scenes in tiny_data.items():
+        assert len(scenes) == prof.scenes_in(split)
+        for d in scenes:
+            n = d.num_nodes
+            assert d.rgb.shape == (n, 4, prof.image_size, prof.image_size, 3)
+            assert d.depth.shape == (n, 4, prof.image_size, prof.image_size)
+            assert d.echo.shape == (n, 4, 2, d.profile.raw_length)
+            assert d.eval_wave.shape == (prof.num_eval_queries, 2, d.profile.raw_length)
+            assert d.pool_wave.shape[0] == prof.num_pool_queries
+            # every query sits on a navigation node; headings are multiples of 90 degrees
+            for xy in np.concatenate([d.eval_src, d.eval_rcv[:, :2], d.pool_src]):
+                d.node_at(xy)
+            assert np.allclose(np.mod(d.eval_rcv[:, 2], np.pi / 2), 0)
+            # the second render differs (Monte-Carlo) but only a little
+            nf = d.meta["noise_floor_stft_l1"]
+            assert 0 < nf < 0.5 * float(np.abs(d.eval_wave.astype(np.float32)).mean() + 1)
+            # neighbours are symmetric: ahead at k, back at k + 2
+            a, k = np.nonzero(d.neighbors >= 0)
+            assert (d.neighbors[d.neighbors[a, k], (k + 2) % 4] == a).all()
+    ids = [d.scene_id for s in tiny_data.values() for d in s]
+    assert len(set(ids)) == len(ids)  # splits are disjoint
+
+
+def test_resume_skips_current_and_rebuilds_stale(tiny_root, tmp_path):
+    root = tmp_path / "data"
+    shutil.copytree(tiny_root / "tiny" / "test", root / "tiny" / "test")
+    prof = get_data_profile("tiny")
+    spec = split_specs("test", prof.scenes_in("test"), tiny=True)[0]
+    path = split_dir(root, "tiny", "test") / f"{spec.name}.npz"
+    mtime = path.stat().st_mtime_ns
+    build_split(BuildConfig(split="test", profile="tiny", root=str(root), progress=False),
+                log=lambda _m: None)
+    assert path.stat().st_mtime_ns == mtime  # up to date: not rebuilt
+    assert not is_current(path, spec, replace(prof, num_pool_queries=7))  # other config: stale
+    path.write_bytes(path.read_bytes()[:1000])  # corrupt it
+    assert not is_current(path, spec, prof)
+    with pytest.raises(StaleFileError, match="build-data"):
+        load_split("test", "tiny", root)
+    build_split(BuildConfig(split="test", profile="tiny", root=str(root), progress=False),
+                log=lambda _m: None)
+    assert is_current(path, spec, prof)
+    assert load_split("test", "tiny", root)[0].scene_id == spec.name
+
+
+def test_missing_split_says_how_to_build(tmp_path):
+    with pytest.raises(FileNotFoundError, match="activerir build-data --split val"):
+        load_split("val", "tiny", tmp_path)
+
+
+def test_shards_partition_the_split():
+    specs = split_specs("train", 10)
+    shards = [specs[r::3] for r in range(3)]
+    assert sorted(s.name for sh in shards for s in sh) == sorted(s.name for s in specs)
+    with pytest.raises(ValueError, match="shard"):
+        build_split(BuildConfig(split="train", profile="tiny", shard=(3, 3)))
+
+
+def test_bad_profile_and_split_names():
+    with pytest.raises(KeyError, match="known: tiny"):
+        get_data_profile("huge")
+    with pytest.raises(ValueError, match="unknown split"):
+        get_data_profile("tiny").scenes_in("holdout")
