@@ -23,6 +23,7 @@ import os
 import sys
 import tempfile
 import warnings
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -40,6 +41,13 @@ Progress = Callable[[int, int], None]
 
 #: Below this indirect-ray efficiency the mesh most likely has holes (rays escape).
 LOW_RAY_EFFICIENCY = 0.5
+
+#: The low-efficiency warning looks at the best of this many recent engine calls: with
+#: several threads the engine now and then reports 1/2 or 3/4 of the true value (a race in
+#: its statistics; the impulse responses are unaffected), a leaky mesh is low every time.
+EFFICIENCY_WINDOW = 8
+#: With several threads, the warning waits for this many calls (one racy value is no evidence).
+EFFICIENCY_MIN_CALLS = 4
 
 #: Most listeners put in one engine call (keeps memory and progress granularity sane).
 MAX_LISTENERS_PER_CALL = 64
@@ -267,14 +275,19 @@ class _EngineOutput:
         self._file.close()
 
 
-def _engine_call(out: _EngineOutput, what: str, fn: Callable[..., Any], *args: Any) -> Any:
-    """Call the engine, turning its bare SystemError into an EngineError saying ``what``."""
+def _engine_call(out: _EngineOutput, what: str, fn: Callable[..., Any], *args: Any,
+                 fail_if: str | None = None) -> Any:
+    """Call the engine, turning its bare SystemError (or, for the calls that fail without
+    one, its output containing ``fail_if``) into an EngineError saying ``what`` failed."""
     try:
         with out.capture():
-            return fn(*args)
+            result = fn(*args)
     except SystemError as exc:
         detail = " ".join(out.text.split()) or "no message from the engine"
         raise EngineError(f"the acoustic engine failed {what}: {detail}") from exc
+    if fail_if is not None and fail_if in out.text:
+        raise EngineError(f"the acoustic engine failed {what}: {' '.join(out.text.split())}")
+    return result
 
 
 # ---------------------------------------------------------------------------- the simulator
@@ -301,6 +314,7 @@ class AcousticSimulator:
         self._rlr = rlr
         self._out = _EngineOutput()
         self._efficiency = float("nan")
+        self._recent_efficiency: deque[float] = deque(maxlen=EFFICIENCY_WINDOW)
         self._n_listeners = 0
         bounds = scene.bounds
         self._lo, self._hi = bounds[0], bounds[1]
@@ -332,20 +346,22 @@ class AcousticSimulator:
                      scene.vertices.astype(np.float32).ravel().tolist())
         for i, category in zip(used, categories, strict=True):
             faces = scene.faces[scene.face_material == i]
-            _engine_call(self._out, f"loading the {category} mesh part {where}",
-                         ctx.add_mesh_indices, faces.ravel().tolist(), 3, category)
-            if "was not found" in self._out.text:
-                raise EngineError(f"the acoustic engine found no material for mesh category "
-                                  f"{category!r} {where}: {' '.join(self._out.text.split())}")
+            # A category matching no material only prints a warning ("... was not found.
+            # Using default material instead.") and gets absorption 0.1.
+            _engine_call(self._out, f"finding a material for mesh category {category!r} "
+                         f"{where}", ctx.add_mesh_indices, faces.ravel().tolist(), 3, category,
+                         fail_if="was not found")
         _engine_call(self._out, f"finalizing the mesh {where}", ctx.finalize_object_mesh, 0)
         _engine_call(self._out, f"adding the source {where}", ctx.add_source)
+        self._set_listener_count(1)  # loads the HRTF now: a bad SOFA file fails here
 
     # ------------------------------------------------------------------ public API
     @property
     def ray_efficiency(self) -> float:
         """The engine's indirect-ray efficiency of the last engine call (nan before any).
 
-        About 0.6 to 1 in a closed room; a low value means rays escape (a mesh with holes).
+        About 0.6 to 1 in a closed room, 0.1 to 0.4 when rays escape through holes in the
+        mesh. With several threads the engine sometimes reports 1/2 or 3/4 of the true value.
         """
         return self._efficiency
 
@@ -413,36 +429,49 @@ class AcousticSimulator:
         if self._ctx is None:
             raise EngineError(f"the simulator of scene {self.scene.name} was closed")
         out = np.zeros((len(src), 2, self.config.length), dtype=np.float32)
+        if len(src) == 0:
+            return out
         quats = heading_quaternions(theta)
-        lowest = math.inf
         done = 0
         for idx in groups:
             out[idx] = self._simulate(src[idx[0]], ears[idx], quats[idx])
-            lowest = min(lowest, self._efficiency)
+            self._recent_efficiency.append(self._efficiency)
             done += len(idx)
             if progress is not None:
                 progress(done, len(src))
-        if lowest < LOW_RAY_EFFICIENCY:
-            warnings.warn(f"scene {self.scene.name}: indirect-ray efficiency {lowest:.3f} is "
-                          f"below {LOW_RAY_EFFICIENCY} (rays escape: does the mesh have holes?); "
-                          f"the reverberation will be too weak", RuntimeWarning, stacklevel=3)
+        recent = self._recent_efficiency
+        enough = self.config.thread_count == 1 or len(recent) >= EFFICIENCY_MIN_CALLS
+        if groups and enough and max(recent) < LOW_RAY_EFFICIENCY:
+            warnings.warn(f"scene {self.scene.name}: indirect-ray efficiency {max(recent):.3f} "
+                          f"(best of the last {len(recent)} engine calls) is below "
+                          f"{LOW_RAY_EFFICIENCY}: rays escape, does the mesh have holes? The "
+                          f"reverberation will be too weak", RuntimeWarning, stacklevel=3)
         return out
+
+    def _set_listener_count(self, m: int) -> None:
+        """Make ``m`` binaural listeners; kept while the number stays the same (re-adding
+        them reloads the HRTF)."""
+        if self._n_listeners == m:
+            return
+        ctx, cfg = self._ctx, self.config
+        ctx.clear_listeners()
+        self._n_listeners = 0
+        layout = self._rlr.ChannelLayout(self._rlr.ChannelLayoutType.Binaural, 2)
+        for i in range(m):
+            ctx.add_listener(layout)
+            ctx.set_listener_radius(i, cfg.listener_radius)
+            if cfg.hrtf_sofa is not None:
+                _engine_call(self._out, f"loading the HRTF {cfg.hrtf_sofa} for scene "
+                             f"{self.scene.name}", ctx.set_listener_hrtf, i, cfg.hrtf_sofa,
+                             fail_if="Error")
+        self._n_listeners = m
 
     def _simulate(self, source: np.ndarray, ears: np.ndarray, quats: np.ndarray) -> np.ndarray:
         """One engine call: one source, len(ears) binaural listeners -> (M, 2, length)."""
         ctx, cfg, out = self._ctx, self.config, self._out
         m = len(ears)
         where = f"for scene {self.scene.name}"
-        if self._n_listeners != m:  # keep the listeners while their number stays the same
-            ctx.clear_listeners()
-            layout = self._rlr.ChannelLayout(self._rlr.ChannelLayoutType.Binaural, 2)
-            for i in range(m):
-                ctx.add_listener(layout)
-                ctx.set_listener_radius(i, cfg.listener_radius)
-                if cfg.hrtf_sofa is not None:
-                    _engine_call(out, f"loading the HRTF {cfg.hrtf_sofa} {where}",
-                                 ctx.set_listener_hrtf, i, cfg.hrtf_sofa)
-            self._n_listeners = m
+        self._set_listener_count(m)
         for i in range(m):
             ctx.set_listener_position(i, ears[i].tolist())
             ctx.set_listener_orientation_quaternion(i, quats[i].tolist())

@@ -1,0 +1,34 @@
+"""Agents for the active acoustic sampling task: one ``act(obs, info=None)`` interface,
+single and batched (:mod:`activerir.agents.base`), the paper's heuristic baselines and
+frontier exploration, and rollouts that record what they did."""
+
+from __future__ import annotations
+
+from activerir.agents.base import Agent
+from activerir.agents.baselines import ForwardAgent, GreedyAgent, RandomAgent, UniformAgent
+from activerir.agents.frontier import FrontierAgent
+from activerir.env.config import EnvConfig
+
+BASELINES: dict[str, type[Agent]] = {
+    "random": RandomAgent,
+    "forward": ForwardAgent,
+    "greedy": GreedyAgent,
+    "uniform": UniformAgent,
+    "frontier": FrontierAgent,
+}
+
+
+def make_agent(name: str, config: EnvConfig | None = None, seed: int | None = None) -> Agent:
+    """A baseline by name, set up for an environment of ``config`` (budgets, map geometry)."""
+    if name not in BASELINES:
+        raise ValueError(f"unknown agent {name!r}; available: {', '.join(BASELINES)}")
+    cfg = config or EnvConfig()
+    kwargs: dict[str, object] = {"time_budget": cfg.time_budget,
+                                 "sample_budget": cfg.sample_budget, "seed": seed}
+    if name == "frontier":
+        kwargs |= {"map_cell": cfg.map_cell, "map_size": cfg.map_size}
+    return BASELINES[name](**kwargs)  # type: ignore[arg-type]
+
+
+__all__ = ["BASELINES", "Agent", "ForwardAgent", "FrontierAgent", "GreedyAgent",
+           "RandomAgent", "UniformAgent", "make_agent"]

@@ -49,8 +49,9 @@ class FSRIRConfig:
     """False drops the visual tokens (an echo-only renderer)"""
     enc_widths: tuple[int, ...] = (16, 32, 64, 128)
     """ResNet stage widths of the visual and echo encoders"""
-    enc_blocks: tuple[int, ...] = (1, 1, 1, 1)
-    """basic blocks per ResNet stage"""
+    enc_blocks: tuple[int, ...] = (0, 1, 1, 1)
+    """basic blocks per ResNet stage (0 in the first: the stem's output goes straight to the
+    strided second stage; the full-resolution stage was half the CPU encoder time)"""
     enc_stem_kernel: int = 5
     """ResNet stem kernel (7 in ResNet-18)"""
     norm: str = "group"
@@ -75,10 +76,13 @@ class FSRIRConfig:
     """size of the learned modality tag"""
     dec_start: tuple[int, int] = (8, 5)
     """(freq, time) grid the spectrogram decoder starts from"""
-    dec_channels: tuple[int, ...] = (32, 32, 16, 16, 8)
+    dec_channels: tuple[int, ...] = (32, 32, 16)
     """decoder channels at the start grid and after each x2 transposed convolution"""
-    dec_out_kernel: int = 1
-    """kernel of the last convolution to 2 channels"""
+    dec_out_kernel: int = 3
+    """kernel of the last convolution (to 2 channels, or 2 r^2 before the sub-pixel shuffle)"""
+    dec_out_upsample: int = 4
+    """r: the last convolution is a sub-pixel one (Shi et al. 2016) upsampling x r; 1 = plain.
+    On CPUs a x4 sub-pixel convolution costs a fraction of two more transposed convolutions"""
     out_bias_init: float = -6.0
     """initial output log magnitude (about a typical RIR bin's), so training starts near data"""
 
@@ -91,9 +95,9 @@ class FSRIRConfig:
         if len(self.enc_widths) != len(self.enc_blocks):
             raise ValueError(f"enc_widths {self.enc_widths} and enc_blocks {self.enc_blocks} "
                              "need one entry per stage")
-        if len(self.dec_channels) < 2:
-            raise ValueError(f"dec_channels {self.dec_channels}: need the start channels and at "
-                             "least one upsampling")
+        if len(self.dec_channels) < 1 or self.dec_out_upsample < 1:
+            raise ValueError(f"dec_channels {self.dec_channels} needs the start channels and "
+                             f"dec_out_upsample {self.dec_out_upsample} must be >= 1")
 
     @property
     def spec_shape(self) -> tuple[int, int, int]:
@@ -109,10 +113,10 @@ class FSRIRConfig:
                           n_heads=8, enc_layers=6, dec_layers=6, ffn=2048, dropout=0.1,
                           pose_freqs=(1.0, 0.1, 0.01, 0.001), heading_harmonics=4,
                           dec_start=(4, 4), dec_channels=(64, 64, 64, 32, 32, 16, 16),
-                          dec_out_kernel=3),
+                          dec_out_kernel=3, dec_out_upsample=1),
             "tiny": dict(image_size=32, enc_widths=(8, 16), enc_blocks=(1, 1), enc_stem_kernel=3,
                          d_model=32, n_heads=2, enc_layers=1, dec_layers=1, ffn=64,
-                         dec_channels=(16, 8, 8, 8, 4)),
+                         dec_channels=(16, 8, 8)),
         }
         if name not in presets:
             raise ValueError(f"unknown FS-RIR preset {name!r}; known: {', '.join(presets)}")
@@ -139,8 +143,8 @@ def prepare_images(rgb: np.ndarray | torch.Tensor, depth: np.ndarray | torch.Ten
 
 class SpecDecoder(nn.Module):
     """(N, d_model) tokens -> (N, 2, F, T) log magnitude: a linear map to a small grid, then
-    x2 transposed convolutions (kernel 4) with norm + ReLU, then a convolution to 2 channels,
-    cropped (or edge-padded) to F x T."""
+    x2 transposed convolutions (kernel 4) with norm + ReLU, then a convolution to 2 channels
+    (optionally sub-pixel, upsampling x r), cropped (or edge-padded) to F x T."""
 
     def __init__(self, cfg: FSRIRConfig) -> None:
         super().__init__()
@@ -153,23 +157,31 @@ class SpecDecoder(nn.Module):
             ups += [nn.ConvTranspose2d(c_in, c_out, 4, stride=2, padding=1, bias=False),
                     norm2d(cfg.norm, c_out), nn.ReLU(inplace=True)]
         self.ups = nn.Sequential(*ups)
-        k = cfg.dec_out_kernel
-        self.out = nn.Conv2d(cfg.dec_channels[-1], 2, k, padding=k // 2)
+        k, r = cfg.dec_out_kernel, cfg.dec_out_upsample
+        self.r = r
+        self.out = nn.Conv2d(cfg.dec_channels[-1], 2 * r * r, k, padding=k // 2)
         nn.init.constant_(self.out.bias, cfg.out_bias_init)
-        scale = 2 ** (len(cfg.dec_channels) - 1)
+        scale = 2 ** (len(cfg.dec_channels) - 1) * r
         self.grid = (cfg.dec_start[0] * scale, cfg.dec_start[1] * scale)
         if self.grid[0] < self.n_freq:
             raise ValueError(f"decoder grid {self.grid} has fewer than {self.n_freq} frequency "
                              "rows: enlarge dec_start or add a dec_channels entry")
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
-        n = tokens.shape[0]
+        n, r = tokens.shape[0], self.r
         h = F.relu(self.fc(tokens)).view(n, -1, *self.start)  # (N, c0, f0, t0)
-        h = self.out(self.ups(h))  # (N, 2, f0 * 2^n, t0 * 2^n)
-        h = h[:, :, : self.n_freq, : self.n_frames]  # (N, 2, F, <=T)
+        h = h.contiguous(memory_format=torch.channels_last)  # oneDNN's fast layout on CPU
+        h = self.out(self.ups(h))  # (N, 2 r^2, f, t), f = f0 2^n
+        # sub-pixel shuffle (as nn.PixelShuffle: channel c r^2 + i r + j -> pixel (r f + i, r t + j))
+        # done by hand so only the columns that survive the crop are copied
+        f, t = h.shape[-2:]
+        keep_t = min(t, -(-self.n_frames // r))
+        h = h.permute(0, 2, 3, 1)[:, :, :keep_t]  # (N, f, t', 2 r^2): a view when channels_last
+        h = h.reshape(n, f, keep_t, 2, r, r).permute(0, 3, 1, 4, 2, 5)  # (N, 2, f, r, t', r)
+        h = h.reshape(n, 2, f * r, keep_t * r)[:, :, : self.n_freq, : self.n_frames]
         if h.shape[-1] < self.n_frames:  # the paper's 256-wide grid is 3 frames short of 259
-            h = F.pad(h, (0, self.n_frames - h.shape[-1]), mode="replicate")
-        return h  # (N, 2, F, T)
+            h = F.pad(h, (0, self.n_frames - h.shape[-1], 0, 0), mode="replicate")
+        return h.contiguous()  # (N, 2, F, T)
 
 
 class FSRIR(nn.Module):
@@ -198,6 +210,7 @@ class FSRIR(nn.Module):
         self.decoder = nn.TransformerDecoder(dec_layer, cfg.dec_layers,
                                              norm=nn.LayerNorm(cfg.d_model))
         self.spec_decoder = SpecDecoder(cfg)
+        self.to(memory_format=torch.channels_last)  # conv weights; CPU convs are 2-4x faster
 
     # ----------------------------------------------------------------------------- training API
     def forward(self, ctx_rgbd: torch.Tensor | None, ctx_echo: torch.Tensor,
@@ -267,7 +280,8 @@ class FSRIR(nn.Module):
         Only real samples go through the CNN (padding would otherwise cost time and, with
         BatchNorm, shift the batch statistics)."""
         b, c, _ = pose_enc.shape
-        feats = encoder(x[valid])  # (V, feat), V real samples
+        x = x[valid].contiguous(memory_format=torch.channels_last)  # (V, ...), V real samples
+        feats = encoder(x)  # (V, feat)
         full = feats.new_zeros(b * c, feats.shape[1])
         full[valid] = feats
         full = full.view(b, c, -1)  # (B, C, feat)

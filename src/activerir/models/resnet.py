@@ -54,12 +54,15 @@ class BasicBlock(nn.Module):
 
 
 class ResNet(nn.Module):
-    """(N, in_channels, H, W) -> (N, widths[-1]) feature vectors."""
+    """(N, in_channels, H, W) -> (N, widths[-1]) feature vectors.
+
+    Stage i > 0 starts with a stride-2 block; a stage may have 0 blocks (the first one then
+    only sets the stem's width)."""
 
     def __init__(self, in_channels: int, widths: tuple[int, ...], blocks: tuple[int, ...],
                  stem_kernel: int = 7, norm: str = "batch") -> None:
         super().__init__()
-        if len(widths) != len(blocks) or not widths:
+        if len(widths) != len(blocks) or not widths or min(blocks) < 0:
             raise ValueError(f"ResNet needs one block count per stage width, got widths {widths}"
                              f" and blocks {blocks}")
         self.out_dim = widths[-1]

@@ -1,6 +1,8 @@
 """The agent's egocentric RGB-D camera: a pinhole camera ray-cast against the scene mesh.
 
-Rays are cast with Embree (trimesh's ``ray_pyembree.RayMeshIntersector`` over ``embreex``).
+Rays are cast with Embree through ``embreex`` (the binding under trimesh's ``ray_pyembree``),
+called directly: trimesh's wrapper copies every ray to float64 and back and reports only the
+face hit, not its distance, which made frames about twice as slow.
 Depth is the z-depth along the optical axis in metres (what a depth camera reports), 0 where
 nothing is hit within ``max_depth``. Colour comes from the hit face's material: its base colour
 modulated by a procedural texture (wood grain, tiles, bricks, weave, speckle, glass streaks)
@@ -21,12 +23,13 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 
 from activerir.scenes.materials import TEXTURES, get_material
 from activerir.scenes.scene import Scene
+
+_PLAIN = TEXTURES.index("plain")
 
 
 @dataclass(frozen=True)
@@ -97,9 +100,9 @@ class RGBDCamera:
         config: camera geometry and shading.
     """
 
-    #: Rays per Embree call in :meth:`render_batch`; bounds scratch memory for long pose lists
-    #: (about 150 bytes per ray) while keeping the calls large.
-    max_rays_per_call: int = 1 << 20
+    #: Rays per Embree call in :meth:`render_batch` (4 frames of 128 x 128): measured fastest;
+    #: calls of a million rays run ~20 % slower as their scratch arrays fall out of the caches.
+    max_rays_per_call: int = 1 << 16
 
     def __init__(self, scene: Scene, config: CameraConfig = CameraConfig()) -> None:
         self.scene = scene
@@ -110,8 +113,8 @@ class RGBDCamera:
             raise ValueError(f"camera height {config.height} m lies outside the scene's vertical "
                              f"extent ({z0:.3f}, {z1:.3f}); lower CameraConfig.height")
         # Embree works in float32: shift the mesh so coordinates stay small (imported scans can
-        # sit far from the origin) and keep the shift to apply to the ray origins.
-        self._shift = self.bounds[0].astype(np.float64)
+        # sit far from the origin) and shift the ray origins alike.
+        self._shift = self.bounds[0].copy()
         self._embree = rtcore_scene.EmbreeScene()
         TriangleMesh(scene=self._embree,
                      vertices=(scene.vertices - self._shift).astype(np.float32),
@@ -127,20 +130,22 @@ class RGBDCamera:
         # Embree stops a ray at this distance, so anything beyond max_depth reads as a miss.
         self._max_dist = (config.max_depth * norm).ravel().astype(np.float32)
 
-        # One row per face, gathered once per ray: unit normal, base colour, texture, plane axes.
-        tri = scene.vertices[scene.faces]  # (F, 3, 3)
-        normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-        normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
+        # Per-face lookup tables, with one extra last row for the rays that hit nothing: Embree
+        # reports those as face -1, which indexes that row (black, plain, unlit).
+        tri = (scene.vertices - self._shift)[scene.faces]  # (F, 3, 3)
+        cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        # Embree reports the unnormalised geometric normal; this scales it to unit length.
+        inv_len = 1.0 / np.maximum(np.linalg.norm(cross, axis=1), 1e-12)
+        self._inv_normal_len = np.append(inv_len, 0.0).astype(np.float32)
         mats = [get_material(m) for m in scene.materials]
-        mat_color = np.array([m.color for m in mats], dtype=np.float64).reshape(-1, 3)
-        mat_texture = np.array([TEXTURES.index(m.texture) for m in mats], dtype=np.float64)
+        mat_color = np.array([m.color for m in mats], dtype=np.float32).reshape(-1, 3)
+        mat_texture = np.array([TEXTURES.index(m.texture) for m in mats], dtype=np.int8)
+        self._face_color = np.vstack([mat_color[scene.face_material], np.zeros((1, 3))]
+                                     ).astype(np.float32)
+        self._face_texture = np.append(mat_texture[scene.face_material], _PLAIN).astype(np.int8)
         # Texture plane of each face: the two world axes least aligned with its normal, the
         # vertical one second, so bricks lie in rows and wood grain runs level on walls.
-        dominant = np.argmax(np.abs(normal), axis=1).astype(np.float64)
-        self._face_table = np.column_stack([
-            normal, mat_color[scene.face_material], mat_texture[scene.face_material], dominant,
-        ]).astype(np.float32)  # (F, 8): nx ny nz r g b texture dominant-axis
-        self._face_texture = mat_texture[scene.face_material].astype(np.int64)
+        self._face_dominant = np.append(np.argmax(np.abs(cross), axis=1), 2).astype(np.int8)
 
     # ------------------------------------------------------------------ rendering
     def render(self, x: float, y: float, theta: float) -> tuple[np.ndarray, np.ndarray]:
@@ -149,29 +154,52 @@ class RGBDCamera:
         return rgb[0], depth[0]
 
     def render_batch(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Frames at many poses (N, 3), their rays cast together in few, large Embree calls.
+        """Frames at many poses (N, 3), the rays of several frames cast in each Embree call.
 
         Returns:
             rgb (N, H, W, 3) uint8 and depth (N, H, W) float32; frame i equals ``render(*pose_i)``.
         """
+        poses = self._check_poses(poses)
+        n_pix = self.config.size**2
+        rgb = np.empty((len(poses), n_pix, 3), dtype=np.uint8)
+        depth = np.empty((len(poses), n_pix), dtype=np.float32)
+        for chunk in self._chunks(len(poses)):
+            rgb[chunk], depth[chunk] = self._shade(*self._cast(poses[chunk]))
+        size = self.config.size
+        return rgb.reshape(len(poses), size, size, 3), depth.reshape(len(poses), size, size)
+
+    def depth_batch(self, poses: np.ndarray) -> np.ndarray:
+        """Depth only (N, H, W) float32 at poses (N, 3), equal to ``render_batch``'s depth,
+        without the cost of colour (for map building)."""
+        poses = self._check_poses(poses)
+        n_pix = self.config.size**2
+        depth = np.empty((len(poses), n_pix), dtype=np.float32)
+        for chunk in self._chunks(len(poses)):
+            _, _, hit, d = self._cast(poses[chunk])
+            d.ravel()[hit["primID"] < 0] = 0.0
+            depth[chunk] = d
+        size = self.config.size
+        return depth.reshape(len(poses), size, size)
+
+    def _check_poses(self, poses: np.ndarray) -> np.ndarray:
         poses = np.asarray(poses, dtype=np.float64)
         if poses.ndim != 2 or poses.shape[1] != 3:
             raise ValueError(f"poses must be an (N, 3) array of (x, y, theta), got shape "
                              f"{poses.shape}")
         for pose in poses:
             check_pose(pose, self.bounds)
-        n_pix = self.config.size**2
-        rgb = np.empty((len(poses), n_pix, 3), dtype=np.uint8)
-        depth = np.empty((len(poses), n_pix), dtype=np.float32)
-        step = max(1, self.max_rays_per_call // n_pix)
-        for start in range(0, len(poses), step):
-            chunk = slice(start, start + step)
-            rgb[chunk], depth[chunk] = self._render_chunk(poses[chunk])
-        size = self.config.size
-        return rgb.reshape(len(poses), size, size, 3), depth.reshape(len(poses), size, size)
+        return poses
 
-    def _render_chunk(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """rgb (N, P, 3) uint8 and depth (N, P) float32 of P pixels for validated poses (N, 3)."""
+    def _chunks(self, n: int) -> list[slice]:
+        step = max(1, self.max_rays_per_call // self.config.size**2)
+        return [slice(start, start + step) for start in range(0, n, step)]
+
+    def _cast(self, poses: np.ndarray) -> tuple[np.ndarray, np.ndarray, dict, np.ndarray]:
+        """Cast every pixel's ray for validated poses (N, 3) in one Embree call.
+
+        Returns the eyes (N, 3) and unit ray directions (N, P, 3) in world coordinates, Embree's
+        hit record over the N*P rays and the z-depth (N, P), not yet zeroed at misses.
+        """
         cfg = self.config
         n, n_pix = len(poses), self.config.size**2
         c = np.cos(poses[:, 2]).astype(np.float32)[:, None]
@@ -181,139 +209,161 @@ class RGBDCamera:
         dirs[..., 0] = self._fwd * c + self._right * s
         dirs[..., 1] = self._fwd * s - self._right * c
         dirs[..., 2] = self._up
-        eye = np.column_stack([poses[:, :2], np.full(n, cfg.height)]) - self._shift
-        origins = np.repeat(eye.astype(np.float32), n_pix, axis=0)  # (N*P, 3)
-        dirs = dirs.reshape(-1, 3)
-        hit = self._embree.run(origins, dirs, dists=np.tile(self._max_dist, n), output=1)
+        eye = np.column_stack([poses[:, :2], np.full(n, cfg.height)]).astype(np.float32)
+        origins = np.repeat((eye - self._shift).astype(np.float32), n_pix, axis=0)  # (N*P, 3)
+        # Embree writes the hit distances into the array it is given as the range.
+        hit = self._embree.run(origins, dirs.reshape(-1, 3), dists=np.tile(self._max_dist, n),
+                               output=1)
+        depth = hit["tfar"].reshape(n, n_pix) * self._inv_norm
+        return eye, dirs, hit, depth
 
-        tri = hit["primID"]  # -1 for a miss within max range
-        dist = hit["tfar"]
+    def _shade(self, eye: np.ndarray, dirs: np.ndarray, hit: dict, depth: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray]:
+        """rgb (N, P, 3) uint8 and depth (N, P) float32 from :meth:`_cast`'s results."""
+        cfg = self.config
+        n, n_pix = depth.shape
+        tri = hit["primID"]  # (N*P,), -1 where nothing is hit within range
+        dist = hit["tfar"].reshape(n, n_pix)
+        # Surface pattern: a brightness factor per ray, and mortar-like overrides of the colour.
+        factor = np.ones(n * n_pix, dtype=np.float32)
+        overrides = self._paint(eye, dirs, dist, tri, factor)
+
+        # Lambert against the view ray (two-sided: a face seen from behind is lit alike).
+        shade = np.abs(np.einsum("ij,ij->i", hit["Ng"], dirs.reshape(-1, 3)))
+        shade *= self._inv_normal_len[tri] * np.float32(1.0 - cfg.ambient)
+        shade += np.float32(cfg.ambient)
+        shade /= 1.0 + dist.ravel() / np.float32(cfg.falloff_m)
+        shade *= factor
         missed = tri < 0
-        # Misses index the last face here and are blanked at the end; cheaper than compacting.
-        face = self._face_table[tri]  # (N*P, 8)
-        depth = (dist.reshape(n, n_pix) * self._inv_norm).ravel()
-
-        # Hit points in world coordinates (undo the shift).
-        point = origins + dirs * dist[:, None]
-        point += self._shift.astype(np.float32)
-        color = face[:, 3:6].copy()
-        self._paint(point, face[:, 7].astype(np.int8), tri, missed, color)
-        cos_view = np.abs(np.einsum("ij,ij->i", face[:, :3], dirs))
-        shade = (cfg.ambient + (1.0 - cfg.ambient) * cos_view) / (1.0 + dist / cfg.falloff_m)
+        np.putmask(shade, missed, np.float32(0.0))  # Embree leaves Ng unset on a miss
+        color = self._face_color[tri]  # black where nothing was hit
+        for idx, rgb_override in overrides:
+            color[idx] = rgb_override
         color *= shade[:, None]
-        color += 0.5  # round to nearest below
-        np.clip(color, 0.0, 255.0, out=color)
-        rgb = color.astype(np.uint8)
-        rgb[missed] = 0
-        depth[missed] = 0.0
-        return rgb.reshape(n, n_pix, 3), depth.reshape(n, n_pix)
+        color += 0.5  # round to nearest in the cast below
+        np.minimum(color, 255.0, out=color)
+        depth.ravel()[missed] = 0.0
+        return color.astype(np.uint8).reshape(n, n_pix, 3), depth
 
-    def _paint(self, point: np.ndarray, dominant: np.ndarray, tri: np.ndarray,
-               missed: np.ndarray, color: np.ndarray) -> None:
-        """Apply each face's texture to the base colours (M, 3) at world hit points (M, 3)."""
-        x, y, z = point[:, 0], point[:, 1], point[:, 2]
-        u = np.where(dominant == 0, y, x)  # in-plane horizontal coordinate
-        v = np.where(dominant == 2, y, z)  # in-plane vertical coordinate (y on floors)
+    def _paint(self, eye: np.ndarray, dirs: np.ndarray, dist: np.ndarray, tri: np.ndarray,
+               factor: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Write each hit's texture brightness into ``factor`` (N*P,); return colour overrides.
+
+        Textures are evaluated at the world hit points ``eye + dirs * dist`` ((N, 3), (N, P, 3),
+        (N, P)) on the faces ``tri`` (N*P,). Returns (ray indices, RGB) pairs whose base colour
+        the texture replaces (brick mortar).
+        """
         kind = self._face_texture[tri]
-        kind[missed] = TEXTURES.index("plain")
         counts = np.bincount(kind, minlength=len(TEXTURES))
+        counts[_PLAIN] = 0
+        if not counts.any():
+            return []
+        # Two in-plane coordinates per hit, v vertical on walls (y on floors and ceilings).
+        dominant = self._face_dominant[tri].reshape(dist.shape)
+        hx = eye[:, None, 0] + dirs[..., 0] * dist
+        hy = eye[:, None, 1] + dirs[..., 1] * dist
+        hz = eye[:, None, 2] + dirs[..., 2] * dist
+        u = np.where(dominant == 0, hy, hx).ravel()
+        v = np.where(dominant == 2, hy, hz).ravel()
+        overrides = []
         for k in np.flatnonzero(counts):
-            name = TEXTURES[k]
-            if name == "plain":
-                continue
-            sel = np.flatnonzero(kind == k) if counts[k] < len(kind) else slice(None)
-            color[sel] = _TEXTURE_FUNCS[name](u[sel], v[sel], color[sel])
+            sel = np.flatnonzero(kind == k) if counts[k] < len(kind) else np.arange(len(kind))
+            painter, override = _PAINTERS[TEXTURES[k]]
+            f, replaced = painter(u[sel], v[sel])
+            factor[sel] = f
+            if replaced is not None:
+                overrides.append((sel[replaced], override))
+        return overrides
 
 
 # ---------------------------------------------------------------------- procedural textures
-# Each takes in-plane world coordinates u, v (M,) in metres (v vertical on walls) and the base
-# colours (M, 3) and returns the textured colours (M, 3), float32. Periods are a few cm or more
-# so the pattern survives at 128 x 128 pixels a few metres away.
-
+# A painter takes in-plane world coordinates u, v (M,) in metres (v vertical on walls) and
+# returns a brightness factor (M,) float32 for the base colour and a mask of the points whose
+# colour it replaces (or None). Periods are a few cm or more so the pattern survives at
+# 128 x 128 pixels a few metres away. Everything is integer hashing and elementwise numpy, so
+# the same point always gets the same colour.
 
 def _hash01(i: np.ndarray, j: np.ndarray, salt: int) -> np.ndarray:
     """A deterministic pseudo-random value in [0, 1) per integer lattice cell (i, j)."""
-    h = i.astype(np.int64).astype(np.uint32) * np.uint32(0x9E3779B1)
-    h ^= j.astype(np.int64).astype(np.uint32) * np.uint32(0x85EBCA77)
+    h = i.astype(np.int32).view(np.uint32) * np.uint32(0x9E3779B1)
+    h ^= j.astype(np.int32).view(np.uint32) * np.uint32(0x85EBCA77)
     h ^= np.uint32(salt)
     h ^= h >> np.uint32(16)
     h *= np.uint32(0x45D9F3B)
     h ^= h >> np.uint32(16)
-    h *= np.uint32(0x45D9F3B)
-    h ^= h >> np.uint32(16)
-    return h.astype(np.float32) * np.float32(1.0 / 4294967296.0)
+    return (h >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
 
 
-def _grain(u: np.ndarray, v: np.ndarray, base: np.ndarray) -> np.ndarray:
+def _grain(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, None]:
     """Wood: planks 18 cm wide with dark seams, each a shade of its own, and wavy grain."""
-    row = np.floor(v / 0.18)
-    seam = (v / 0.18 - row) < 0.05
-    plank = 0.88 + 0.22 * _hash01(row, np.zeros_like(row), 11)
-    wave = np.sin(2.0 * np.pi * (v / 0.035 + 0.7 * np.sin(2.0 * np.pi * u / 0.9)))
+    fv = v / np.float32(0.18)
+    row = np.floor(fv)
+    plank = 0.88 + 0.22 * _hash01(row, row, 11)
+    wave = np.sin(np.float32(2 * np.pi) * (v / np.float32(0.035)
+                                           + 0.7 * np.sin(u * np.float32(2 * np.pi / 0.9))))
     factor = plank * (0.9 + 0.1 * wave)
-    factor = np.where(seam, 0.6, factor).astype(np.float32)
-    return base * factor[:, None]
+    factor[(fv - row) < 0.05] = 0.6  # seam
+    return factor, None
 
 
-def _tiles(u: np.ndarray, v: np.ndarray, base: np.ndarray) -> np.ndarray:
-    """Square 30 cm tiles with dark grout lines."""
-    fu, fv = u / 0.3, v / 0.3
+def _tiles(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, None]:
+    """Square 30 cm tiles, each a shade of its own, with dark grout lines."""
+    fu, fv = u / np.float32(0.3), v / np.float32(0.3)
     iu, iv = np.floor(fu), np.floor(fv)
-    grout = ((fu - iu) < 0.05) | ((fv - iv) < 0.05)
     factor = 0.95 + 0.08 * _hash01(iu, iv, 23)
-    factor = np.where(grout, 0.55, factor).astype(np.float32)
-    return base * factor[:, None]
+    factor[((fu - iu) < 0.05) | ((fv - iv) < 0.05)] = 0.55
+    return factor, None
+
+
+def _bricks(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Running-bond bricks 21.5 x 6.5 cm, each a shade of its own, with 1 cm light mortar."""
+    fv = v / np.float32(0.075)
+    row = np.floor(fv)
+    shift = (row.astype(np.int32) & 1).astype(np.float32) * np.float32(0.5)
+    fu = u / np.float32(0.225) + shift
+    col = np.floor(fu)
+    factor = 0.8 + 0.3 * _hash01(col, row, 37)
+    mortar = ((fv - row) < 0.133) | ((fu - col) < 0.044)
+    np.putmask(factor, mortar, np.float32(1.0))
+    return factor, mortar
+
+
+def _weave(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, None]:
+    """Fabric: a checker of 2 cm thread bundles, alternately running along u and along v."""
+    fu, fv = u / np.float32(0.02), v / np.float32(0.02)
+    iu, iv = np.floor(fu), np.floor(fv)
+    along_u = ((iu + iv).astype(np.int32) & 1) == 0
+    phase = np.where(along_u, fv, fu)
+    thread = np.abs(phase - np.floor(phase) - np.float32(0.5))  # a triangle wave, 0..0.5
+    return 0.82 + 0.28 * thread, None
+
+
+def _speckle(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, None]:
+    """Stone, plaster, concrete: fine 3 cm grain on coarse 25 cm blotches."""
+    fine = _hash01(np.floor(u / np.float32(0.03)), np.floor(v / np.float32(0.03)), 53)
+    coarse = _hash01(np.floor(u / np.float32(0.25)), np.floor(v / np.float32(0.25)), 59)
+    return (0.78 + 0.3 * fine) * (0.92 + 0.12 * coarse), None
+
+
+def _glass(u: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, None]:
+    """Glass: its tint with bright diagonal reflection streaks."""
+    s = (u + v) / np.float32(0.6)
+    factor = np.full(len(u), 0.95, dtype=np.float32)
+    factor[(s - np.floor(s)) < 0.15] = 1.35
+    return factor, None
 
 
 _MORTAR = np.array([205.0, 200.0, 190.0], dtype=np.float32)
 
-
-def _bricks(u: np.ndarray, v: np.ndarray, base: np.ndarray) -> np.ndarray:
-    """Running-bond bricks 21.5 x 6.5 cm with 1 cm light mortar joints."""
-    fv = v / 0.075
-    row = np.floor(fv)
-    fu = (u + 0.1125 * (row % 2)) / 0.225
-    col = np.floor(fu)
-    mortar = ((fv - row) < 0.133) | ((fu - col) < 0.044)
-    factor = (0.8 + 0.3 * _hash01(col, row, 37)).astype(np.float32)
-    out = base * factor[:, None]
-    out[mortar] = _MORTAR
-    return out
-
-
-def _weave(u: np.ndarray, v: np.ndarray, base: np.ndarray) -> np.ndarray:
-    """Fabric: a checker of 2 cm thread bundles, alternately running along u and along v."""
-    iu, iv = np.floor(u / 0.02), np.floor(v / 0.02)
-    along_u = ((iu + iv) % 2) == 0
-    thread = np.where(along_u, np.cos(2.0 * np.pi * v / 0.02), np.cos(2.0 * np.pi * u / 0.02))
-    factor = (0.82 + 0.14 * (0.5 + 0.5 * thread)).astype(np.float32)
-    return base * factor[:, None]
-
-
-def _speckle(u: np.ndarray, v: np.ndarray, base: np.ndarray) -> np.ndarray:
-    """Stone, plaster, concrete: fine 3 cm grain on coarse 25 cm blotches."""
-    fine = _hash01(np.floor(u / 0.03), np.floor(v / 0.03), 53)
-    coarse = _hash01(np.floor(u / 0.25), np.floor(v / 0.25), 59)
-    factor = (0.78 + 0.3 * fine) * (0.92 + 0.12 * coarse)
-    return base * factor.astype(np.float32)[:, None]
-
-
-def _glass(u: np.ndarray, v: np.ndarray, base: np.ndarray) -> np.ndarray:
-    """Glass: its tint with bright diagonal reflection streaks."""
-    s = (u + v) / 0.6
-    streak = (s - np.floor(s)) < 0.15
-    factor = np.where(streak, 1.35, 0.95).astype(np.float32)
-    return base * factor[:, None]
-
-
-_TEXTURE_FUNCS = {
-    "grain": _grain,
-    "tiles": _tiles,
-    "bricks": _bricks,
-    "weave": _weave,
-    "speckle": _speckle,
-    "glass": _glass,
+#: texture name -> (painter, the colour of the points it replaces)
+_PAINTERS = {
+    "grain": (_grain, None),
+    "tiles": (_tiles, None),
+    "bricks": (_bricks, _MORTAR),
+    "weave": (_weave, None),
+    "speckle": (_speckle, None),
+    "glass": (_glass, None),
 }
-if set(_TEXTURE_FUNCS) | {"plain"} != set(TEXTURES):
-    raise RuntimeError(f"camera textures {sorted(_TEXTURE_FUNCS)} + plain do not cover the "
+if set(_PAINTERS) | {"plain"} != set(TEXTURES):
+    raise RuntimeError(f"camera textures {sorted(_PAINTERS)} + plain do not cover the "
                        f"material textures {TEXTURES}; add a painter for each new texture")

@@ -1,0 +1,190 @@
+"""Frontier exploration: go to the nearest frontier of the built map by a shortest path over
+known free space, sampling every T / N steps.
+
+The agent keeps its own allocentric map in the start frame, pasting in each egocentric map
+crop it observes (un-rotated by its heading reading, placed at its position reading; exact
+without pose noise). It plans on the lattice of its own 1 m moves (the start pose plus integer
+metres):
+
+- a lattice node is *free* if the map cell under it is explored and no occupied cell lies
+  within the agent's radius (or if the agent has stood there);
+- an edge between neighbouring nodes is *passable* unless an occupied cell (dilated by the
+  agent's radius) lies on the straight move, or a MoveForward along it collided;
+- a *frontier* is a free, unvisited node with a passable edge to a neighbour whose 1 m block
+  is less than half explored.
+
+Each step it takes a breadth-first shortest path over free nodes and passable edges to the
+nearest frontier and turns towards, or moves to, the path's next node; with no frontier left it
+falls back to a forward-biased random walk.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import breadth_first_order
+
+from activerir.agents.base import Agent
+from activerir.env.config import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
+from activerir.env.mapping import crop_deltas
+
+#: lattice steps (d_col, d_row) of headings +x, +y, -x, -y in the start frame
+_STEPS = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]])
+
+
+@dataclass
+class _EpisodeMap:
+    known: np.ndarray  # (G, G) bool: explored cells
+    occupied: np.ndarray  # (G, G) bool
+    visited: set[tuple[int, int]] = field(default_factory=set)  # lattice (col, row)
+    blocked: set[tuple[int, int, int]] = field(default_factory=set)  # (col, row, heading)
+
+
+class FrontierAgent(Agent):
+    """Frontier exploration on the agent's own map.
+
+    Args:
+        map_cell: the environment's map cell (m); must match its ``EnvConfig.map_cell``.
+        map_size: the environment's map crop side (cells).
+        lattice_radius: lattice nodes planned over in each direction from the start (m).
+        radius: the agent's radius (m) for clearance checks.
+        time_budget, sample_budget, seed: see :class:`~activerir.agents.base.Agent`.
+    """
+
+    name = "frontier"
+
+    def __init__(self, time_budget: int = 200, sample_budget: int = 20,
+                 seed: int | None = None, map_cell: float = 0.1, map_size: int = 64,
+                 lattice_radius: int = 25, radius: float = 0.2) -> None:
+        super().__init__(time_budget, sample_budget, seed)
+        block = round(1.0 / map_cell)
+        if abs(block * map_cell - 1.0) > 1e-6:
+            raise ValueError(f"map_cell={map_cell}: the frontier agent needs a cell that "
+                             "divides the 1 m step")
+        self.cell, self.size, self.block = map_cell, map_size, block
+        self.lat = lattice_radius
+        self.n_lat = 2 * lattice_radius + 1
+        self.pad = map_size // 2 + 1
+        self.grid = self.n_lat * block + 2 * self.pad
+        self.centre0 = self.pad + lattice_radius * block + block // 2  # cell of lattice (0, 0)
+        self.clearance = int(np.ceil(radius / map_cell))
+        # crop pixel -> (d_col, d_row) in the start frame, per relative heading
+        self._dx, self._dy = crop_deltas(map_size)
+        self._maps: list[_EpisodeMap] = []
+
+    def start_batch(self, num_envs: int) -> None:
+        self._maps = [self._new_map() for _ in range(num_envs)]
+
+    def start_episodes(self, rows: np.ndarray, obs: dict[str, np.ndarray]) -> None:
+        for r in rows:
+            self._maps[r] = self._new_map()
+
+    def _new_map(self) -> _EpisodeMap:
+        g = self.grid
+        return _EpisodeMap(np.zeros((g, g), bool), np.zeros((g, g), bool))
+
+    # ------------------------------------------------------------------ acting
+    def motions(self, obs: dict[str, np.ndarray], collided: np.ndarray) -> np.ndarray:
+        out = np.empty(len(collided), np.int64)
+        for i in range(len(collided)):
+            out[i] = self._motion(i, {k: v[i] for k, v in obs.items()}, bool(collided[i]))
+        return out
+
+    def _motion(self, i: int, obs: dict[str, np.ndarray], collided: bool) -> int:
+        m = self._maps[i]
+        x, y, s, c = (float(v) for v in obs["pose"])
+        k = int(np.round(np.arctan2(s, c) / (np.pi / 2))) % 4
+        here = (int(round(x)), int(round(y)))
+        if collided and self._last_motion is not None:
+            m.blocked.add((*here, k))
+        m.visited.add(here)
+        self._paste(m, obs["map"], x, y, k)
+        nxt = self._next_node(m, here)
+        if nxt is None:  # nothing left to explore: wander
+            if collided or self.rng.random() < 0.3:
+                return int(self.random_turns(1)[0])
+            return MOVE_FORWARD
+        want = int(np.flatnonzero((_STEPS == np.subtract(nxt, here)).all(axis=1))[0])
+        if want == k:
+            return MOVE_FORWARD
+        return TURN_RIGHT if want == (k + 3) % 4 else TURN_LEFT
+
+    def _paste(self, m: _EpisodeMap, crop: np.ndarray, x: float, y: float, k: int) -> None:
+        col = self.centre0 + int(round(x / self.cell))
+        row = self.centre0 + int(round(y / self.cell))
+        cols, rows = col + self._dx[k], row + self._dy[k]
+        ok = (cols >= 0) & (cols < self.grid) & (rows >= 0) & (rows < self.grid)
+        explored = (crop[..., 1] > 0) & ok
+        occupied = (crop[..., 0] > 0) & ok
+        m.known[rows[explored], cols[explored]] = True
+        m.occupied[rows[occupied], cols[occupied]] = True
+
+    # ------------------------------------------------------------------ planning
+    def _lattice(self, m: _EpisodeMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """free (n, n), passable edges east (n, n-1) and north (n-1, n), block known (n, n);
+        arrays indexed [row, col] of lattice nodes."""
+        n, b = self.n_lat, self.block
+        centres = self.pad + np.arange(n) * b + b // 2
+        blocked = ndimage.binary_dilation(m.occupied, iterations=self.clearance)
+        free = m.known[np.ix_(centres, centres)] & ~blocked[np.ix_(centres, centres)]
+        for cx, cy in m.visited:
+            if abs(cx) <= self.lat and abs(cy) <= self.lat:
+                free[cy + self.lat, cx + self.lat] = True
+        # occupied cells on each straight move between neighbouring centres
+        rows_cs = np.cumsum(blocked[centres], axis=1)  # (n, G)
+        east = (rows_cs[:, centres[1:]] - rows_cs[:, centres[:-1]]) == 0
+        cols_cs = np.cumsum(blocked[:, centres], axis=0)  # (G, n)
+        north = (cols_cs[centres[1:], :] - cols_cs[centres[:-1], :]) == 0
+        for cx, cy, k in m.blocked:
+            r, c = cy + self.lat, cx + self.lat
+            dc, dr = _STEPS[k]
+            if k in (0, 2):
+                cc = c if dc > 0 else c - 1
+                if 0 <= r < n and 0 <= cc < n - 1:
+                    east[r, cc] = False
+            else:
+                rr = r if dr > 0 else r - 1
+                if 0 <= rr < n - 1 and 0 <= c < n:
+                    north[rr, c] = False
+        region = m.known[self.pad: self.pad + n * b, self.pad: self.pad + n * b]
+        known = region.reshape(n, b, n, b).mean(axis=(1, 3))
+        return free, east, north, known
+
+    def _next_node(self, m: _EpisodeMap, here: tuple[int, int]) -> tuple[int, int] | None:
+        """The first node of a shortest path to the nearest frontier, or None."""
+        n, lat = self.n_lat, self.lat
+        if abs(here[0]) > lat or abs(here[1]) > lat:
+            return None
+        free, east, north, known = self._lattice(m)
+        idx = np.arange(n * n).reshape(n, n)
+        e_ok = east & free[:, :-1] & free[:, 1:]
+        n_ok = north & free[:-1, :] & free[1:, :]
+        a = np.concatenate([idx[:, :-1][e_ok], idx[:-1, :][n_ok]])
+        bb = np.concatenate([idx[:, 1:][e_ok], idx[1:, :][n_ok]])
+        graph = csr_matrix((np.ones(2 * len(a)), (np.concatenate([a, bb]),
+                                                  np.concatenate([bb, a]))), shape=(n * n,) * 2)
+        start = idx[here[1] + lat, here[0] + lat]
+        order, pred = breadth_first_order(graph, start, directed=False,
+                                          return_predecessors=True)
+        # frontier: free, unvisited, with a passable edge into a mostly unknown block
+        unknown = known < 0.5
+        front = np.zeros((n, n), bool)
+        front[:, :-1] |= east & unknown[:, 1:]
+        front[:, 1:] |= east & unknown[:, :-1]
+        front[:-1, :] |= north & unknown[1:, :]
+        front[1:, :] |= north & unknown[:-1, :]
+        front &= free
+        for cx, cy in m.visited:
+            if abs(cx) <= lat and abs(cy) <= lat:
+                front[cy + lat, cx + lat] = False
+        targets = [v for v in order if front.flat[v]]  # BFS order: nearest first
+        if not targets:
+            return None
+        v = targets[0]
+        while pred[v] != start:
+            v = pred[v]
+        row, col = divmod(int(v), n)
+        return (col - lat, row - lat)

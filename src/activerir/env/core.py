@@ -1,0 +1,377 @@
+"""The task's state machine over a batch of B episodes, as array operations.
+
+:class:`EpisodeBatch` holds every episode's state in arrays with a leading episode axis and
+advances any subset of them with one :meth:`EpisodeBatch.step`: no Python loop over episodes,
+except the acoustic model's calls on sampling steps (a model predicts for one context at a
+time). Both the single environment (B = 1) and the batched one run on it, so they agree by
+construction; what differs is only who draws the episode starts.
+
+Memory per episode is bounded: one uint32 map grid, a visit-count grid, the T + 1 poses of its
+trajectory, its N context entries and K query errors.
+
+Step t, action (motion, sample), at pose P_t where view V_t was observed:
+1. Sample (if samples remain) appends (A_t, V_t, P_t) to the context, before the move;
+2. the motion is applied: MoveForward follows the graph edge at the heading, or stays and
+   records a collision when there is none; turns change the heading by 90 degrees;
+3. the new view's cells are ORed into the map, the new 1 m cell's visit count grows by one;
+4. rewards: coverage and novelty from 3; acoustic from the context grown in 1;
+5. the observation carries the echo A_t sampled in 1 (pre-emptive sampling), else zeros.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from activerir.env.acoustic_model import AcousticModel, Context, Queries
+from activerir.env.config import EnvConfig
+from activerir.env.mapping import SAMPLED, VISITED, egocentric_crop, mark_views
+from activerir.env.pose import draw_noise, heading_theta, pose_observation, step_noise, wrap_angle
+from activerir.env.rewards import (
+    acoustic_reward,
+    coverage_reward,
+    nearest_query,
+    novelty_reward,
+    query_errors,
+)
+from activerir.env.tables import EnvTables, echo_magnitude
+
+OPTION_KEYS = ("scene_id", "node", "heading")
+COMPONENTS = ("acoustic", "coverage", "novelty", "final")
+
+
+@dataclass(frozen=True)
+class EpisodeStart:
+    """Where an episode begins: scene index, scene-local node, heading, and its pose-noise
+    increments (T, 2, 3) (zeros when noise is off)."""
+
+    scene: int
+    node: int
+    heading: int
+    noise: np.ndarray
+
+
+def draw_start(rng: np.random.Generator, tables: EnvTables, cfg: EnvConfig,
+               options: dict[str, Any] | None) -> EpisodeStart:
+    """An episode start from ``rng``: scene uniform over the split, node uniform over its
+    graph, heading uniform over 4 (each pinned instead by ``options`` if given there)."""
+    options = dict(options or {})
+    unknown = set(options) - set(OPTION_KEYS)
+    if unknown:
+        raise ValueError(f"unknown reset options {sorted(unknown)}; expected any of "
+                         f"{list(OPTION_KEYS)}")
+    if options.get("scene_id") is not None:
+        scene = tables.scene_index(str(options["scene_id"]))
+    else:
+        scene = int(rng.integers(len(tables.scenes)))
+    nn = tables.scenes[scene].scene.num_nodes
+    if options.get("node") is not None:
+        node = int(options["node"])
+        if not 0 <= node < nn:
+            raise ValueError(f"reset option node={node} is outside scene "
+                             f"{tables.scene_ids[scene]}'s nodes 0..{nn - 1}")
+    else:
+        node = int(rng.integers(nn))
+    if options.get("heading") is not None:
+        heading = int(options["heading"])
+        if heading not in (0, 1, 2, 3):
+            raise ValueError(f"reset option heading={heading}: expected 0..3 (k * 90 degrees)")
+    else:
+        heading = int(rng.integers(4))
+    return EpisodeStart(scene, node, heading, draw_noise(rng, cfg.time_budget, cfg.pose_noise))
+
+
+class EpisodeBatch:
+    """B episodes' state and their dynamics.
+
+    The pose of an episode is a global view id ``4 * g + k`` (node g, heading k); transitions,
+    positions and map cells are table lookups on it.
+
+    Args:
+        tables: the scenes' precomputed tables.
+        cfg: budgets, map and reward settings.
+        num_envs: B.
+        model: the acoustic model of the reward (required when the acoustic or the final-error
+            weight is non-zero; unused otherwise).
+    """
+
+    def __init__(self, tables: EnvTables, cfg: EnvConfig, num_envs: int,
+                 model: AcousticModel | None) -> None:
+        if cfg.reward.needs_model and model is None:
+            raise ValueError("the acoustic reward (or the final-error term) is on but no "
+                             "acoustic model was given; pass one (e.g. NearestEchoModel) or "
+                             "set RewardConfig(acoustic=0, final=0)")
+        self.tables, self.cfg = tables, cfg
+        self.model = model if cfg.reward.needs_model else None
+        b, t, n = num_envs, cfg.time_budget, cfg.sample_budget
+        self.num_envs = b
+        self.cell_area = cfg.map_cell**2
+        self.noisy = cfg.pose_noise.enabled
+        self.grid = np.zeros((b, tables.grid_size), np.uint32)
+        self.visits = np.zeros((b, tables.coarse_size), np.int32)
+        self.view = np.zeros(b, np.int64)  # global view ids 4 * node + heading
+        self.start_view = np.zeros(b, np.int64)
+        self.start_rot = np.zeros((b, 2, 2))  # scene -> start-frame rotation
+        self.scene = np.zeros(b, np.int64)
+        self.t = np.zeros(b, np.int64)
+        self.taken = np.zeros(b, np.int64)
+        self.context = np.full((b, n), -1, np.int64)  # global view ids of the samples
+        self.context_step = np.full((b, n), -1, np.int64)
+        self.context_reading = np.zeros((b, n, 3))  # pose readings at the samples
+        self.last_echo = np.full(b, -1, np.int64)  # view sampled on the previous step
+        self.explored = np.zeros(b, np.int64)  # explored cells
+        self.pose_err = np.zeros((b, 3))
+        self.noise = np.zeros((b, t, 2, 3))
+        self.path = np.full((b, t + 1), -1, np.int64)  # views visited, step by step
+        self.collided = np.zeros(b, bool)
+        self.ignored = np.zeros(b, bool)
+        self.components = np.zeros((len(COMPONENTS), b))
+        self.errors: list[np.ndarray | None] = [None] * b  # per-query errors of the context
+        self.started = np.zeros(b, bool)
+
+    @property
+    def node(self) -> np.ndarray:
+        """(B,) global node ids."""
+        return self.view // 4
+
+    @property
+    def heading(self) -> np.ndarray:
+        return self.view % 4
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, rows: np.ndarray, starts: list[EpisodeStart]) -> None:
+        """Start episodes ``rows`` (R,) at ``starts``."""
+        rows = np.asarray(rows, np.int64)
+        tab = self.tables
+        view = np.array([4 * (tab.node_offset[s.scene] + s.node) + s.heading for s in starts],
+                        np.int64)
+        theta0 = heading_theta(view % 4)
+        c, s_ = np.cos(theta0), np.sin(theta0)
+        self.start_rot[rows] = np.stack([np.stack([c, s_], -1), np.stack([-s_, c], -1)], 1)
+        self.scene[rows] = [s.scene for s in starts]
+        self.view[rows] = view
+        self.start_view[rows] = view
+        self.t[rows] = 0
+        self.taken[rows] = 0
+        self.context[rows] = -1
+        self.context_step[rows] = -1
+        self.context_reading[rows] = 0.0
+        self.last_echo[rows] = -1
+        self.pose_err[rows] = 0.0
+        self.noise[rows] = np.stack([s.noise for s in starts])
+        self.path[rows] = -1
+        self.path[rows, 0] = view
+        self.collided[rows] = False
+        self.ignored[rows] = False
+        self.components[:, rows] = 0.0
+        self.grid[rows] = 0
+        self.visits[rows] = 0
+        self.explored[rows] = mark_views(self.grid, tab.explored, tab.occupied, view, rows)
+        self.grid[rows, tab.view_cell[view]] |= VISITED
+        self.visits[rows, tab.view_coarse[view]] = 1
+        for r, s in zip(rows, starts, strict=True):
+            self.errors[r] = (tab.scenes[s.scene].query_err0.copy()
+                              if self.model is not None else None)
+        self.started[rows] = True
+
+    # ------------------------------------------------------------------ step
+    def step(self, rows: np.ndarray, actions: np.ndarray) -> np.ndarray:
+        """Advance episodes ``rows`` (R,) by ``actions`` (R,) in 0..5; returns rewards (R,).
+
+        The caller checks that the rows are running and the actions valid.
+        """
+        cfg, tab, rcfg = self.cfg, self.tables, self.cfg.reward
+        motion, want = np.divmod(actions, 2)
+        here = self.view[rows]
+
+        # 1. sample at the current pose, before moving
+        can = (want == 1) & (self.taken[rows] < cfg.sample_budget)
+        self.ignored[rows] = (want == 1) & ~can
+        self.last_echo[rows] = np.where(can, here, -1)
+        sampled = rows[can]
+        if len(sampled):
+            slot = self.taken[sampled]
+            self.context[sampled, slot] = here[can]
+            self.context_step[sampled, slot] = self.t[sampled]
+            self.context_reading[sampled, slot] = self.pose_reading(sampled)
+            self.taken[sampled] += 1
+            self.grid[sampled, tab.view_cell[here[can]]] |= SAMPLED
+
+        # 2. move
+        view = tab.view_next[here, motion]
+        collide = tab.view_collide[here, motion]
+        self.view[rows] = view
+        self.collided[rows] = collide
+        t = self.t[rows] + 1
+        self.t[rows] = t
+        self.path[rows, t] = view
+        if self.noisy:
+            self.pose_err[rows] = step_noise(self.pose_err[rows], self.noise[rows, t - 1],
+                                             ~collide, motion == 0)
+
+        # 3. map and visits
+        explored_prev = self.explored[rows]
+        explored = explored_prev + mark_views(self.grid, tab.explored, tab.occupied, view, rows)
+        self.explored[rows] = explored
+        self.grid[rows, tab.view_cell[view]] |= VISITED
+        coarse = tab.view_coarse[view]
+        visits = self.visits[rows, coarse] + 1
+        self.visits[rows, coarse] = visits
+
+        # 4. rewards, in COMPONENTS order
+        comp = np.zeros((len(COMPONENTS), len(rows)))
+        comp[1] = coverage_reward(explored_prev * self.cell_area, explored * self.cell_area,
+                                  self.cell_area)
+        comp[2] = novelty_reward(visits)
+        if self.model is not None:
+            for i in np.flatnonzero(can):
+                comp[0, i] = self._acoustic_gain(int(rows[i])) * rcfg.error_gain
+            if rcfg.final != 0.0:
+                for i in np.flatnonzero(t >= cfg.time_budget):
+                    comp[3, i] = -float(self.errors[rows[i]].mean()) * rcfg.error_gain
+        self.components[:, rows] = comp
+        weights = np.array([rcfg.acoustic, rcfg.coverage, rcfg.novelty, rcfg.final])
+        return weights @ comp
+
+    def _acoustic_gain(self, row: int) -> float:
+        """L_{t-1} - L_t for the sample just added to episode ``row`` (updates its errors)."""
+        prev = self.errors[row]
+        new = self.context_errors(row)
+        self.errors[row] = new
+        scope = self.cfg.reward.scope
+        local = None
+        if scope == "local":
+            view = int(self.context[row, self.taken[row] - 1])
+            st = self.tables.scenes[self.scene[row]]
+            rcv = st.scene.pool_rcv[st.query_index]
+            local = nearest_query(self.tables.view_xy[view], view % 4 * np.pi / 2, rcv)
+        return acoustic_reward(prev, new, scope, local)
+
+    def context_errors(self, row: int) -> np.ndarray:
+        """(K,) errors of the model on the fixed queries given episode ``row``'s context."""
+        st = self.tables.scenes[self.scene[row]]
+        q = st.query_index
+        pred = self.model.predict(self.context_of(row), Queries(st.scene.pool_src[q],
+                                                                 st.scene.pool_rcv[q]))
+        return query_errors(np.asarray(pred, np.float32), st.query_mag)
+
+    def context_of(self, row: int) -> Context:
+        """Episode ``row``'s context for an acoustic model, in scene coordinates. Its poses are
+        the true ones: the reward is the simulator's, which knows where each sample was taken
+        (the pose readings are in ``context_reading``)."""
+        views = self.context[row, : self.taken[row]]
+        scene = self.tables.scenes[self.scene[row]].scene
+        local = views - 4 * self.tables.node_offset[self.scene[row]]
+        n, k = local // 4, local % 4
+        poses = np.column_stack([scene.nodes[n], heading_theta(k)])
+        return Context(poses=poses, echo_mag=echo_magnitude(self.tables.echo_logmag[views]),
+                       rgb=scene.rgb[n, k], depth=scene.depth[n, k].astype(np.float32))
+
+    # ------------------------------------------------------------------ observation
+    def pose_reading(self, rows: np.ndarray) -> np.ndarray:
+        """(R, 3) x, y, theta of the agents' poses relative to their starts, plus noise."""
+        tab = self.tables
+        view = self.view[rows]
+        d = tab.view_xy[view] - tab.view_xy[self.start_view[rows]]
+        rel = np.empty((len(rows), 3))
+        rel[:, :2] = np.einsum("rij,rj->ri", self.start_rot[rows], d)
+        rel[:, 2] = wrap_angle(heading_theta((view - self.start_view[rows]) % 4))
+        if self.noisy:
+            rel += self.pose_err[rows]
+        return rel
+
+    def observe(self, rows: np.ndarray) -> dict[str, np.ndarray]:
+        """Observations of episodes ``rows``, fresh arrays with a leading (R,) axis."""
+        tab, cfg = self.tables, self.cfg
+        view = self.view[rows]
+        echo = np.zeros((len(rows), *tab.echo_shape), np.float32)
+        last = self.last_echo[rows]
+        has = last >= 0
+        if has.any():
+            echo[has] = tab.echo_logmag[last[has]]
+        return {
+            "rgb": tab.rgb[view],
+            "depth": tab.depth[view],
+            "map": egocentric_crop(self.grid, rows, tab.view_cell[view], view % 4, tab.crop),
+            "pose": pose_observation(self.pose_reading(rows)),
+            "echo": echo,
+            "time_left": ((cfg.time_budget - self.t[rows]) / cfg.time_budget
+                          ).astype(np.float32)[:, None],
+            "samples_left": ((cfg.sample_budget - self.taken[rows]) / cfg.sample_budget
+                             ).astype(np.float32)[:, None],
+        }
+
+    # ------------------------------------------------------------------ info
+    def _context_arrays(self, row: int) -> dict[str, np.ndarray]:
+        c = int(self.taken[row])
+        views = self.context[row, :c]
+        local = views - 4 * self.tables.node_offset[self.scene[row]]
+        return {"poses": np.column_stack([self.tables.view_xy[views], heading_theta(views % 4)]),
+                "observed_poses": self.context_reading[row, :c].copy(),
+                "echo_index": local, "view_index": local.copy(),
+                "step": self.context_step[row, :c].copy()}
+
+    def episode_info(self, row: int) -> dict[str, Any]:
+        """One episode's info (see :mod:`activerir.env.environment`)."""
+        tab = self.tables
+        st = tab.scenes[self.scene[row]]
+        view = int(self.view[row])
+        rows_c, cols_c = st.coarse_shape
+        err = self.errors[row]
+        return {
+            "scene_id": st.scene.scene_id,
+            "t": int(self.t[row]),
+            "node": view // 4 - int(tab.node_offset[self.scene[row]]),
+            "heading": view % 4,
+            "true_pose": np.array([*tab.view_xy[view], view % 4 * np.pi / 2]),
+            "context": self._context_arrays(row),
+            "explored_area": float(self.explored[row] * self.cell_area),
+            "visit_count": int(self.visits[row, tab.view_coarse[view]]),
+            "visit_counts": self.visits[row, : rows_c * cols_c].reshape(rows_c, cols_c).copy(),
+            "collision": bool(self.collided[row]),
+            "sample_ignored": bool(self.ignored[row]),
+            "acoustic_error": None if err is None else float(err.mean()),
+            "reward_components": {c: float(self.components[i, row])
+                                  for i, c in enumerate(COMPONENTS)},
+        }
+
+    def info(self, rows: np.ndarray) -> dict[str, Any]:
+        """Batched info: the keys of :meth:`episode_info` as arrays with a leading (R,) axis,
+        contexts flattened to ``context_<key>`` and padded to N (indices -1, poses NaN;
+        ``context_count`` real entries), ``visit_counts`` flat, padded to the largest scene's
+        grid, and ``acoustic_error`` NaN without a model."""
+        tab = self.tables
+        views = self.context[rows]
+        real = views >= 0
+        vv = np.maximum(views, 0)
+        local = np.where(real, views - 4 * tab.node_offset[self.scene[rows]][:, None], -1)
+        poses = np.concatenate([tab.view_xy[vv], heading_theta(vv % 4)[..., None]], axis=-1)
+        poses[~real] = np.nan
+        reading = self.context_reading[rows].copy()
+        reading[~real] = np.nan
+        view = self.view[rows]
+        ids = tab.scene_ids
+        return {
+            "scene_id": np.array([ids[s] for s in self.scene[rows]], dtype=object),
+            "t": self.t[rows].copy(),
+            "node": view // 4 - tab.node_offset[self.scene[rows]],
+            "heading": view % 4,
+            "true_pose": np.column_stack([tab.view_xy[view], heading_theta(view % 4)]),
+            "context_count": self.taken[rows].copy(),
+            "context_poses": poses,
+            "context_observed_poses": reading,
+            "context_echo_index": local,
+            "context_view_index": local.copy(),
+            "context_step": self.context_step[rows].copy(),
+            "explored_area": self.explored[rows] * self.cell_area,
+            "visit_count": self.visits[rows, tab.view_coarse[view]].astype(np.int64),
+            "visit_counts": self.visits[rows].copy(),
+            "collision": self.collided[rows].copy(),
+            "sample_ignored": self.ignored[rows].copy(),
+            "acoustic_error": np.array([np.nan if self.errors[r] is None
+                                        else float(self.errors[r].mean()) for r in rows]),
+            "reward_components": {c: self.components[i, rows].copy()
+                                  for i, c in enumerate(COMPONENTS)},
+        }

@@ -1,0 +1,234 @@
+"""``activerir/ActiveAcousticSampling-v0``: the active acoustic sampling task as a Gymnasium env.
+
+An agent with an RGB-D camera and a binaural microphone + speaker moves on a scene's navigation
+graph for T steps and may sample the echo at its pose N times; the acoustic model built from
+those samples should predict the scene's RIRs well (Somayazulu et al., ActiveRIR, Sec. III).
+
+Observation (``Dict``): ``rgb`` (H, W, 3) uint8; ``depth`` (H, W, 1) float32 metres; ``map``
+(S, S, 4) uint8, the egocentric crop of the top-down map built only from the depth frames seen
+so far (channels occupied, explored, visited by the agent, sampled there; 255 where set, 0
+elsewhere), the agent at pixel (S/2, S/2) facing up (row 0); ``pose``
+(4,) x, y, sin, cos relative to the start pose (never scene coordinates); ``echo`` (2, F, T)
+float32 log-magnitude spectrogram of the echo sampled at the previous step, zeros otherwise
+(pre-emptive sampling); ``time_left`` and ``samples_left`` (1,) in [0, 1].
+
+Actions ``Discrete(6)``: ``2 * motion + sample`` (see :mod:`activerir.env.config`).
+
+``info`` after reset and every step: ``scene_id``; ``t``; ``node`` and ``heading`` (the true
+graph pose), ``true_pose`` (x, y, theta in scene coordinates: for analysis, not for policies);
+``context`` = {``poses`` (C, 3) true scene poses, ``observed_poses`` (C, 3) the pose readings
+at the samples, ``echo_index`` and ``view_index`` (C,) indices into the scene's
+``echo.reshape(-1, 2, L)`` and ``rgb.reshape(-1, H, W, 3)`` (both ``node * 4 + heading``),
+``step`` (C,) when each was taken}; ``explored_area`` (m^2); ``visit_count`` (this cell's) and
+``visit_counts`` (the scene's 1 m grid); ``collision``; ``sample_ignored`` (Sample asked with
+the budget spent); ``acoustic_error`` (the reward's L_t on its fixed training-pool queries, None
+without a model); ``reward_components`` (unweighted, see
+:class:`~activerir.env.config.RewardConfig`).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from activerir.acoustics.spectrogram import LOG_EPS
+from activerir.data.scene_data import SceneData
+from activerir.env.acoustic_model import AcousticModel
+from activerir.env.config import NUM_ACTIONS, EnvConfig, PoseNoise, RewardConfig
+from activerir.env.core import EpisodeBatch, draw_start
+from activerir.env.mapping import MAP_CHANNELS
+from activerir.env.models import NearestEchoModel
+from activerir.env.tables import EnvTables, build_env_tables
+
+#: environment variables naming the dataset a bare ``gym.make(ENV_ID)`` loads
+ROOT_VAR, PROFILE_VAR = "ACTIVERIR_DATA_ROOT", "ACTIVERIR_DATA_PROFILE"
+ENV_ID = "activerir/ActiveAcousticSampling-v0"
+POSE_BOUND = 1e3  # metres: the relative-pose box (no scene is a kilometre wide)
+ECHO_HIGH = 30.0  # log-magnitude upper bound (|STFT| of a unit-amplitude RIR stays far below)
+
+
+def _as_config(cls: type, value: Any, name: str) -> Any:
+    if value is None or isinstance(value, cls):
+        return value
+    if isinstance(value, Mapping):
+        known = {f.name for f in fields(cls)}
+        bad = set(value) - known
+        if bad:
+            raise ValueError(f"unknown {name} fields {sorted(bad)}; known: {sorted(known)}")
+        return cls(**value)
+    raise TypeError(f"{name} must be a {cls.__name__} or a mapping of its fields, got "
+                    f"{type(value).__name__}")
+
+
+def resolve_config(config: EnvConfig | None = None, **overrides: Any) -> EnvConfig:
+    """``config`` (default :class:`EnvConfig`) with the non-None ``overrides`` applied;
+    ``reward`` and ``pose_noise`` may be mappings of their fields."""
+    cfg = config or EnvConfig()
+    if overrides.get("reward") is not None:
+        overrides["reward"] = _as_config(RewardConfig, overrides["reward"], "reward")
+    if overrides.get("pose_noise") is not None:
+        overrides["pose_noise"] = _as_config(PoseNoise, overrides["pose_noise"], "pose_noise")
+    given = {k: v for k, v in overrides.items() if v is not None}
+    return replace(cfg, **given) if given else cfg
+
+
+def load_scenes(split: str, profile: str | None, data_root: str | Path | None,
+                scenes: Sequence[SceneData] | None) -> list[SceneData]:
+    """The episodes' scenes: ``scenes`` if given, else the built ``split`` under ``data_root``
+    (default ``$ACTIVERIR_DATA_ROOT`` or ``data``) of ``profile`` (default
+    ``$ACTIVERIR_DATA_PROFILE`` or ``cpu``). ValueError if a scene's dataset profile is not
+    ``profile``."""
+    if scenes is None:
+        from activerir.data.build import load_split
+
+        prof = profile or os.environ.get(PROFILE_VAR, "cpu")
+        root = data_root or os.environ.get(ROOT_VAR, "data")
+        scenes = load_split(split, prof, root)
+    else:
+        scenes = list(scenes)
+        prof = profile
+    for s in scenes:
+        if not isinstance(s, SceneData):
+            raise TypeError(f"scenes must be SceneData, got {type(s).__name__}")
+        if prof is not None and s.dataset_profile != prof:
+            raise ValueError(f"scene {s.scene_id} was built with dataset profile "
+                             f"{s.dataset_profile!r} but the environment's profile is {prof!r}; "
+                             f"load the {prof!r} dataset or pass profile={s.dataset_profile!r}")
+    if not scenes:
+        raise ValueError(f"split {split!r} has no scenes")
+    return scenes
+
+
+def check_model(model: AcousticModel, tables: EnvTables) -> None:
+    spec = tables.scenes[0].scene.spec_profile
+    if getattr(model, "spec_profile", None) != spec:
+        raise ValueError(f"acoustic model predicts spectrogram profile "
+                         f"{getattr(model, 'spec_profile', None)!r} but the data is cut for "
+                         f"{spec!r}; use a model of the {spec!r} profile")
+
+
+def observation_space(tables: EnvTables, cfg: EnvConfig) -> spaces.Dict:
+    h = tables.image_size
+    s = cfg.map_size
+    max_depth = float(tables.depth.max()) if tables.depth.size else 1.0
+    unit = spaces.Box(0.0, 1.0, (1,), np.float32)
+    return spaces.Dict({
+        "rgb": spaces.Box(0, 255, (h, h, 3), np.uint8),
+        "depth": spaces.Box(0.0, max(max_depth, 1e-3), (h, h, 1), np.float32),
+        "map": spaces.Box(0, 255, (s, s, len(MAP_CHANNELS)), np.uint8),
+        "pose": spaces.Box(np.array([-POSE_BOUND, -POSE_BOUND, -1, -1], np.float32),
+                           np.array([POSE_BOUND, POSE_BOUND, 1, 1], np.float32), (4,),
+                           np.float32),
+        "echo": spaces.Box(float(np.log(LOG_EPS)), ECHO_HIGH, tables.echo_shape, np.float32),
+        "time_left": unit,
+        "samples_left": unit,
+    })
+
+
+def check_action(action: Any) -> int:
+    """The action as an int; ValueError naming it unless it is an integer in 0..5."""
+    a = np.asarray(action)
+    if a.shape != () or not np.issubdtype(a.dtype, np.integer) or not 0 <= int(a) < NUM_ACTIONS:
+        raise ValueError(f"action {action!r} is outside the action space Discrete(6): expected "
+                         "an integer 2 * motion + sample in 0..5")
+    return int(a)
+
+
+class ActiveAcousticSamplingEnv(gym.Env):
+    """The active acoustic sampling task on one episode at a time.
+
+    Args:
+        split: the dataset split to draw scenes from (ignored when ``scenes`` is given).
+        profile: the dataset profile (tiny, cpu, paper); scenes of another profile are refused.
+        data_root: folder of built datasets (default ``$ACTIVERIR_DATA_ROOT`` or ``data``).
+        scenes: the scenes themselves (beats loading ``split``).
+        time_budget, sample_budget: T and N.
+        reward: a :class:`RewardConfig` or a mapping of its fields (weights, scope, scale).
+        image_size: RGB-D size in pixels (default: the dataset's).
+        map_size: side of the map crop in cells.
+        pose_noise: a :class:`PoseNoise` or a mapping of its fields (default off).
+        acoustic_model: the model of the acoustic reward (default :class:`NearestEchoModel`).
+        config: a base :class:`EnvConfig`; the arguments above override its fields.
+        render_mode: None or ``"rgb_array"``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
+
+    def __init__(self, split: str = "train", profile: str | None = None, *,
+                 data_root: str | Path | None = None, scenes: Sequence[SceneData] | None = None,
+                 time_budget: int | None = None, sample_budget: int | None = None,
+                 reward: RewardConfig | Mapping[str, Any] | None = None,
+                 image_size: int | None = None, map_size: int | None = None,
+                 pose_noise: PoseNoise | Mapping[str, Any] | None = None,
+                 acoustic_model: AcousticModel | None = None, config: EnvConfig | None = None,
+                 render_mode: str | None = None) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode {render_mode!r}: expected None or 'rgb_array'")
+        self.render_mode = render_mode
+        self.config = resolve_config(config, time_budget=time_budget,
+                                     sample_budget=sample_budget, reward=reward,
+                                     image_size=image_size, map_size=map_size,
+                                     pose_noise=pose_noise)
+        self.split = split
+        self.tables = build_env_tables(load_scenes(split, profile, data_root, scenes),
+                                       self.config)
+        if acoustic_model is None:
+            acoustic_model = NearestEchoModel(spec_profile=self.tables.scenes[0].scene.spec_profile)
+        check_model(acoustic_model, self.tables)
+        self.acoustic_model = acoustic_model
+        self.core = EpisodeBatch(self.tables, self.config, 1,
+                                 acoustic_model if self.config.reward.needs_model else None)
+        self.observation_space = observation_space(self.tables, self.config)
+        self.action_space = spaces.Discrete(NUM_ACTIONS)
+        self._row = np.zeros(1, np.int64)
+        self._over = False
+
+    # ------------------------------------------------------------------ gym API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        super().reset(seed=seed)
+        start = draw_start(self.np_random, self.tables, self.config, options)
+        self.core.reset(self._row, [start])
+        self._over = False
+        return self._observation(), self._info()
+
+    def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool,
+                                         dict[str, Any]]:
+        a = check_action(action)
+        if not self.core.started[0]:
+            raise RuntimeError("step() called before reset(); call reset() first")
+        if self._over:
+            raise RuntimeError(f"the episode is over (truncated after T="
+                               f"{self.config.time_budget} steps); call reset() to start another")
+        reward = float(self.core.step(self._row, np.array([a]))[0])
+        truncated = bool(self.core.t[0] >= self.config.time_budget)
+        self._over = truncated
+        return self._observation(), reward, False, truncated, self._info()
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array":
+            return None
+        from activerir.env.render import render_frame
+
+        return render_frame(self.core, 0)
+
+    def close(self) -> None:
+        pass  # nothing to release; repeated calls are fine
+
+    # ------------------------------------------------------------------ helpers
+    @property
+    def scene_ids(self) -> list[str]:
+        return self.tables.scene_ids
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        return {k: v[0] for k, v in self.core.observe(self._row).items()}
+
+    def _info(self) -> dict[str, Any]:
+        return self.core.episode_info(0)

@@ -1,0 +1,115 @@
+"""Evaluation sub-commands: ``activerir eval-renderer``."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from activerir.data.scene_data import SceneData
+from activerir.env.acoustic_model import AcousticModel, Context
+from activerir.evaluation.renderer_eval import (
+    EvalSettings,
+    ModelFactory,
+    evaluate,
+    markdown_table,
+    plot_reports,
+)
+from activerir.io import write_json_atomic
+
+BUILTIN_MODELS = ("nearest", "mean", "naf-context", "naf-dense")
+
+
+@dataclass(frozen=True)
+class EvalRendererArgs:
+    """activerir eval-renderer"""
+
+    model: str = "nearest"  # checkpoint path (FS-RIR .pt) or nearest, mean, naf-context, naf-dense
+    compare: tuple[str, ...] = ()  # more models evaluated in the same run (same syntax)
+    split: str = "test"  # split to evaluate on
+    profile: str = "cpu"  # dataset profile
+    root: str = "data"  # dataset root
+    context_sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80)  # context sizes to evaluate
+    contexts_per_scene: int = 3  # fixed random contexts per scene and size
+    num_scenes: int | None = None  # evaluate only the first N scenes
+    seed: int = 0  # seed of the fixed contexts
+    naf_steps: int | None = None  # NAF fitting steps (default: the NAF preset's)
+    naf_preset: str = "cpu"  # NAF preset
+    waveform_metrics: bool = True  # also RT60, DRR and C50 errors (ground-truth phase)
+    json: str | None = None  # write the report here
+    plot: str | None = None  # write STFT L1 vs context size here (PNG)
+
+
+def model_factory(spec: str, data_profile_spec: str, naf_preset: str = "cpu",
+                  naf_steps: int | None = None) -> tuple[str, ModelFactory]:
+    """(display name, factory) for a model spec: a checkpoint path or a built-in name."""
+    if spec == "nearest":
+        from activerir.env.models import NearestEchoModel
+
+        m = NearestEchoModel(spec_profile=data_profile_spec)
+        return "nearest echo", lambda d, c: m
+    if spec == "mean":
+        from activerir.models.baselines import MeanEchoModel
+
+        mm = MeanEchoModel(spec_profile=data_profile_spec)
+        return "mean echo", lambda d, c: mm
+    if spec in ("naf-context", "naf-dense"):
+        from activerir.acoustics.spectrogram import stft_mag
+        from activerir.models.naf import NAFConfig, fit_naf
+
+        cfg = NAFConfig.preset_config(naf_preset, spec_profile=data_profile_spec)
+        dense_cache: dict[str, AcousticModel] = {}
+
+        def naf(d: SceneData, c: Context | None) -> AcousticModel:
+            lo, hi = d.nodes.min(0) - 1.0, d.nodes.max(0) + 1.0
+            bounds = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+            if spec == "naf-dense":
+                if d.scene_id not in dense_cache:
+                    mag = stft_mag(d.pool_wave.astype(np.float32), d.spec_profile).numpy()
+                    dense_cache[d.scene_id] = fit_naf(d.pool_src, d.pool_rcv, mag, bounds, cfg,
+                                                      steps=naf_steps)
+                return dense_cache[d.scene_id]
+            assert c is not None
+            return fit_naf(c.poses[:, :2], c.poses, c.echo_mag, bounds, cfg, steps=naf_steps)
+
+        return f"NAF ({'dense pool' if spec == 'naf-dense' else 'context echoes'})", naf
+    path = Path(spec)
+    if not path.exists():
+        raise SystemExit(f"--model {spec!r}: no such checkpoint; give a .pt file or one of "
+                         f"{', '.join(BUILTIN_MODELS)}")
+    from activerir.models.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(path, spec_profile=data_profile_spec)
+    return f"FS-RIR ({path.parent.name or path.stem})", lambda d, c: ck.model
+
+
+def cmd_eval_renderer(a: EvalRendererArgs) -> int:
+    from activerir.data.build import load_split
+
+    scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
+    settings = EvalSettings(context_sizes=a.context_sizes,
+                            contexts_per_scene=a.contexts_per_scene, seed=a.seed,
+                            waveform_metrics=a.waveform_metrics)
+    reports = []
+    for spec in (a.model, *a.compare):
+        name, factory = model_factory(spec, scenes[0].spec_profile, a.naf_preset, a.naf_steps)
+        rep = evaluate(factory, scenes, settings, name=name)
+        rep["spec"] = spec
+        reports.append(rep)
+    print(markdown_table(reports))
+    if a.json:
+        write_json_atomic(a.json, {"split": a.split, "profile": a.profile, "reports": reports})
+        print(f"wrote {a.json}")
+    if a.plot:
+        print(f"wrote {plot_reports(reports, a.plot)}")
+    print(json.dumps({r["spec"]: {row["context_size"]: row["stft_l1_mean"]
+                                  for row in r["rows"]} for r in reports}))
+    return 0
+
+
+COMMANDS = {
+    "eval-renderer": (EvalRendererArgs, cmd_eval_renderer,
+                      "evaluate acoustic models over context sizes", ()),
+}

@@ -1,0 +1,171 @@
+"""``activerir eval-renderer``: how well an acoustic model predicts RIRs from a context.
+
+Contexts are fixed and seeded: drawn uniformly without replacement over a scene's echo poses
+(the paper's "random with floorplan" setting), for each requested context size; the queries are
+the scene's 60 evaluation queries. Reported per context size: STFT L1 (mean and median over
+queries), RT60, DRR and C50 errors (waveforms from the predicted magnitude and the ground-truth
+phase), the engine's noise floor, and a per-scene breakdown.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from activerir.acoustics.spectrogram import stft_l1, stft_mag
+from activerir.data.contexts import (
+    context_from_indices,
+    echo_mags,
+    eval_queries,
+    random_context_indices,
+)
+from activerir.data.scene_data import SceneData
+from activerir.env.acoustic_model import AcousticModel, Context
+
+#: builds the model for one scene (NAF is fitted per scene and per context)
+ModelFactory = Callable[[SceneData, Context | None], AcousticModel]
+
+
+def score(pred_mag: np.ndarray, d: SceneData, waveform_metrics: bool = True
+          ) -> dict[str, np.ndarray]:
+    """Per-query errors of predicted magnitudes (K, 2, F, T) against the evaluation queries."""
+    gt_wave = d.eval_wave.astype(np.float32)
+    gt = stft_mag(gt_wave, d.spec_profile)
+    pred = torch.as_tensor(pred_mag, dtype=torch.float32)
+    out = {"stft_l1": stft_l1(pred, gt).numpy()}
+    if waveform_metrics:
+        from activerir.acoustics.metrics import (
+            c50_error,
+            drr_error,
+            rt60_error,
+            waveform_from_magnitude,
+        )
+
+        wave = waveform_from_magnitude(pred, gt_wave, d.spec_profile)
+        wave = np.asarray(wave, dtype=np.float32)
+        gt_cut = _cut(gt_wave, d)
+        out["rt60_error_s"] = np.asarray(rt60_error(wave, gt_cut))
+        out["drr_error_db"] = np.asarray(drr_error(wave, gt_cut))
+        out["c50_error_db"] = np.asarray(c50_error(wave, gt_cut))
+    return out
+
+
+def _cut(wave: np.ndarray, d: SceneData) -> np.ndarray:
+    p = d.profile
+    w = wave[..., p.drop: p.drop + p.length]
+    if w.shape[-1] < p.length:
+        w = np.pad(w, [(0, 0)] * (w.ndim - 1) + [(0, p.length - w.shape[-1])])
+    return w
+
+
+def noise_floor(d: SceneData) -> float:
+    a = stft_mag(d.noise_wave.astype(np.float32), d.spec_profile)
+    b = stft_mag(d.eval_wave.astype(np.float32), d.spec_profile)
+    return float(stft_l1(a, b).mean())
+
+
+@dataclass(frozen=True)
+class EvalSettings:
+    context_sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80)
+    contexts_per_scene: int = 3
+    seed: int = 0
+    waveform_metrics: bool = True
+
+
+def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSettings,
+             name: str = "model", progress: bool = True) -> dict[str, object]:
+    """Evaluate a model on ``scenes``; returns a JSON-able report."""
+    from tqdm import tqdm
+
+    per_size: dict[int, dict[str, list[float]]] = {}
+    per_scene: dict[str, dict[int, float]] = {}
+    floors = {d.scene_id: noise_floor(d) for d in scenes}
+    total = len(scenes) * len(settings.context_sizes) * settings.contexts_per_scene
+    bar = tqdm(total=total, desc=f"eval {name}", disable=not progress)
+    t0 = time.perf_counter()
+    for si, d in enumerate(scenes):
+        q = eval_queries(d)
+        echo_mag = echo_mags(d)
+        for size in settings.context_sizes:
+            vals: dict[str, list[float]] = per_size.setdefault(size, {})
+            scene_l1 = []
+            for r in range(settings.contexts_per_scene):
+                idx = random_context_indices(d, size, settings.seed, si, r)
+                ctx = context_from_indices(d, idx, echo_mag)
+                model = factory(d, ctx)
+                errs = score(model.predict(ctx, q), d, settings.waveform_metrics)
+                for k, v in errs.items():
+                    vals.setdefault(k, []).extend(np.asarray(v, dtype=float).tolist())
+                scene_l1.append(float(errs["stft_l1"].mean()))
+                bar.update()
+            per_scene.setdefault(d.scene_id, {})[size] = float(np.mean(scene_l1))
+    bar.close()
+    rows = []
+    for size, vals in per_size.items():
+        l1 = np.asarray(vals["stft_l1"])
+        row = {"context_size": size, "stft_l1_mean": float(l1.mean()),
+               "stft_l1_median": float(np.median(l1))}
+        for k in ("rt60_error_s", "drr_error_db", "c50_error_db"):
+            if k in vals:
+                row[k] = float(np.nanmean(vals[k]))
+        rows.append(row)
+    return {
+        "model": name, "scenes": [d.scene_id for d in scenes],
+        "settings": settings.__dict__,
+        "noise_floor_stft_l1": float(statistics.mean(floors.values())),
+        "noise_floor_per_scene": floors, "rows": rows, "per_scene": per_scene,
+        "seconds": time.perf_counter() - t0,
+    }
+
+
+def markdown_table(reports: list[dict[str, object]]) -> str:
+    """One markdown table: a row per (model, context size)."""
+    head = ("| model | context | STFT L1 mean (1e-3) | median (1e-3) | RT60 err (s) | "
+            "DRR err (dB) | C50 err (dB) |\n|---|---|---|---|---|---|---|")
+    lines = [head]
+    for rep in reports:
+        for r in rep["rows"]:  # type: ignore[union-attr]
+            def f(k: str, scale: float = 1.0, nd: int = 3, r: dict = r) -> str:
+                return f"{r[k] * scale:.{nd}f}" if k in r else "-"
+
+            lines.append(f"| {rep['model']} | {r['context_size']} | {f('stft_l1_mean', 1e3, 2)} "
+                         f"| {f('stft_l1_median', 1e3, 2)} | {f('rt60_error_s')} | "
+                         f"{f('drr_error_db', nd=2)} | {f('c50_error_db', nd=2)} |")
+    floor = reports[0]["noise_floor_stft_l1"] if reports else float("nan")
+    lines.append(f"\nengine noise floor (STFT L1 between two renders): {floor * 1e3:.2f} e-3")
+    return "\n".join(lines)
+
+
+def plot_reports(reports: list[dict[str, object]], out: str | Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from activerir.io import atomic_path
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for rep in reports:
+        rows = rep["rows"]  # type: ignore[assignment]
+        xs = [r["context_size"] for r in rows]
+        ax.plot(xs, [r["stft_l1_mean"] * 1e3 for r in rows], "o-", label=str(rep["model"]))
+    if reports:
+        ax.axhline(float(reports[0]["noise_floor_stft_l1"]) * 1e3, color="gray", ls="--",
+                   label="engine noise floor")
+    ax.set_xscale("log")
+    ax.set_xlabel("context size (samples)")
+    ax.set_ylabel("STFT L1 (1e-3)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    out = Path(out)
+    with atomic_path(out, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+    return out

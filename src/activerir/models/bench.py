@@ -1,0 +1,134 @@
+"""Renderer benchmark: prediction latency (the RL reward's inner loop) and training throughput.
+
+``python -m activerir.models.bench --preset cpu [--out results.json]`` prints a JSON dict:
+
+- ``predict_ms_60q_ctx20``: median wall time of ``FSRIR.predict`` for 60 queries from a
+  20-sample context, with ``torch.set_num_threads(threads)`` (2 by default, the target machine);
+- ``mean_echo_predict_ms`` and ``predict_ratio_vs_mean_echo``: the same call on
+  :class:`MeanEchoModel` measured in the same run, so a loaded machine shows in both;
+- ``train_samples_per_s``: training datapoints (20 context samples, 60 queries each) per second
+  with forward + backward + Adam at ``batch``;
+- ``params`` and the 1-minute load average when it started (the machine may be shared).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from activerir.acoustics.spectrogram import log_mag
+from activerir.env.acoustic_model import Context, Queries
+from activerir.io import write_json_atomic
+from activerir.models.baselines import MeanEchoModel
+from activerir.models.fsrir import FSRIR, FSRIRConfig, prepare_images
+from activerir.models.losses import renderer_loss
+
+
+def synthetic_context(cfg: FSRIRConfig, n: int, image_size: int, seed: int = 0) -> Context:
+    """A context of ``n`` random samples with the config's spectrogram shape (timing only)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(cfg.spec_shape[2])
+    mag = rng.rayleigh(0.05, size=(n, *cfg.spec_shape)) * np.exp(-t / 10.0)
+    return Context(poses=np.column_stack([rng.uniform(0, 8, (n, 2)),
+                                          rng.integers(0, 4, n) * np.pi / 2]),
+                   echo_mag=mag.astype(np.float32),
+                   rgb=rng.integers(0, 256, (n, image_size, image_size, 3), dtype=np.uint8),
+                   depth=rng.uniform(0.5, 6, (n, image_size, image_size)).astype(np.float32))
+
+
+def synthetic_queries(k: int, seed: int = 1) -> Queries:
+    rng = np.random.default_rng(seed)
+    return Queries(src=rng.uniform(0, 8, (k, 2)),
+                   rcv=np.column_stack([rng.uniform(0, 8, (k, 2)), rng.uniform(-np.pi, np.pi, k)]))
+
+
+def _median_ms(fn: Callable[[], object], reps: int, warmup: int = 3) -> tuple[float, float]:
+    for _ in range(warmup):
+        fn()
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times) * 1e3), float(np.min(times) * 1e3)
+
+
+def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch: int = 8,
+                   train_steps: int = 5, n_context: int = 20, n_queries: int = 60,
+                   image_size: int | None = None, seed: int = 0) -> dict[str, float | int | str]:
+    """Time one FS-RIR preset; see the module docstring for the keys."""
+    old_threads = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        torch.manual_seed(seed)
+        cfg = FSRIRConfig.preset_config(preset)
+        size = image_size or cfg.image_size
+        model = FSRIR(cfg)
+        ctx = synthetic_context(cfg, n_context, size, seed)
+        queries = synthetic_queries(n_queries, seed + 1)
+        load = os.getloadavg()[0]
+        pred_med, pred_min = _median_ms(lambda: model.predict(ctx, queries), reps)
+        mean_model = MeanEchoModel(cfg.spec_profile)
+        base_med, _ = _median_ms(lambda: mean_model.predict(ctx, queries), reps)
+
+        # training throughput: a batch of identical-shape datapoints, full context
+        ctx_t = model.context_tensors(ctx)
+        rgbd = prepare_images(ctx.rgb, ctx.depth, cfg.image_size, cfg.max_depth)
+        args = dict(
+            ctx_rgbd=rgbd[None].expand(batch, -1, -1, -1, -1).contiguous(),
+            ctx_echo=ctx_t["ctx_echo"].expand(batch, -1, -1, -1, -1).contiguous(),
+            ctx_pose=ctx_t["ctx_pose"].expand(batch, -1, -1).contiguous(),
+            ctx_mask=torch.ones(batch, n_context, dtype=torch.bool),
+            q_src=torch.as_tensor(queries.src, dtype=torch.float32)[None].repeat(batch, 1, 1),
+            q_rcv=torch.as_tensor(queries.rcv, dtype=torch.float32)[None].repeat(batch, 1, 1),
+        )
+        target = torch.exp(args["ctx_echo"][:, :1]).expand(-1, n_queries, -1, -1, -1)
+        opt = torch.optim.Adam(model.parameters(), lr=1e-4)
+        model.train()
+
+        def step() -> None:
+            loss = renderer_loss(model(**args), target).total
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+
+        train_ms, _ = _median_ms(step, train_steps, warmup=1)
+        return {
+            "preset": preset,
+            "threads": threads,
+            "params": sum(p.numel() for p in model.parameters()),
+            "predict_ms_60q_ctx20": round(pred_med, 2),
+            "predict_ms_min": round(pred_min, 2),
+            "mean_echo_predict_ms": round(base_med, 3),
+            "predict_ratio_vs_mean_echo": round(pred_med / max(base_med, 1e-6), 1),
+            "train_batch": batch,
+            "train_step_ms": round(train_ms, 1),
+            "train_samples_per_s": round(batch / (train_ms / 1e3), 2),
+            "load_avg_1min_at_start": round(load, 2),
+        }
+    finally:
+        torch.set_num_threads(old_threads)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="cpu", help="FS-RIR preset: cpu, paper or tiny")
+    ap.add_argument("--threads", type=int, default=2, help="torch threads")
+    ap.add_argument("--reps", type=int, default=30, help="timed predict calls")
+    ap.add_argument("--batch", type=int, default=8, help="training batch (datapoints)")
+    ap.add_argument("--out", default=None, help="also write the result to this JSON file")
+    a = ap.parse_args(argv)
+    res = bench_renderer(a.preset, threads=a.threads, reps=a.reps, batch=a.batch)
+    print(json.dumps(res, indent=2))
+    if a.out:
+        write_json_atomic(a.out, res)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,240 @@
+"""``activerir train-renderer``: pre-train FS-RIR on random contexts (paper Sec. IV-B).
+
+Contexts of 1..N samples drawn uniformly without replacement from a training scene's echo
+poses, 60 queries per datapoint from the scene's training pool, Adam at lr 1e-4, FS-RIR's loss.
+Checkpoints (``last.pt``) every few minutes and on interrupt, ``--resume`` continues exactly
+(model, optimizer, sampler and RNG states), ``best.pt`` keeps the best validation STFT L1.
+Several processes or machines: launch with ``torchrun`` (DistributedDataParallel; gloo on CPU,
+NCCL on GPU); each rank draws its own batches, gradients are averaged.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from activerir.data.build import load_split
+from activerir.data.contexts import (
+    context_from_indices,
+    echo_mags,
+    eval_queries,
+    eval_targets,
+    random_context_indices,
+)
+from activerir.data.scene_data import SceneData
+from activerir.io import write_json_atomic
+from activerir.models.checkpoint import load_checkpoint, resume, save_checkpoint
+from activerir.models.distributed import (
+    DistInfo,
+    cleanup,
+    device_for,
+    init_distributed,
+    unwrap,
+    wrap_model,
+)
+from activerir.models.fsrir import FSRIR, FSRIRConfig
+from activerir.models.losses import renderer_loss
+from activerir.training.sampler import ContextSampler
+
+
+@dataclass(frozen=True)
+class TrainRendererArgs:
+    """activerir train-renderer"""
+
+    preset: str = "cpu"  # FS-RIR preset: cpu, paper or tiny
+    data_profile: str = "cpu"  # dataset profile to train on: tiny, cpu or paper
+    root: str = "data"  # dataset root
+    out: str = "runs/fsrir-cpu"  # run folder: checkpoints, logs, config
+    steps: int = 20_000  # optimizer steps
+    batch: int = 8  # datapoints per step (per process)
+    min_context: int = 1  # smallest context drawn
+    max_context: int = 20  # largest context drawn (up to 100 for the context-size experiment)
+    queries: int = 60  # queries per datapoint
+    lr: float = 1e-4  # Adam learning rate
+    grad_clip: float = 1.0  # gradient norm clip (0: off)
+    seed: int = 0  # run seed
+    val_every: int = 500  # steps between validations
+    val_context: int = 20  # context size used for validation
+    checkpoint_minutes: float = 5.0  # minutes between last.pt checkpoints
+    resume: bool = False  # continue from out/last.pt
+    num_train_scenes: int | None = None  # use only the first N training scenes
+    num_val_scenes: int | None = None  # use only the first N validation scenes
+    threads: int = 0  # torch threads (0: torch's default)
+    max_minutes: float = 0.0  # stop (with a checkpoint) after this many minutes (0: no limit)
+    progress: bool = True  # show a progress bar
+
+
+def validate(model: FSRIR, scenes: list[SceneData], context: int, seed: int = 1234,
+             cache: dict[str, tuple] | None = None) -> float:
+    """Mean STFT L1 on the scenes' evaluation queries with fixed random contexts."""
+    from activerir.acoustics.spectrogram import stft_l1
+
+    errs = []
+    for i, d in enumerate(scenes):
+        if cache is not None and d.scene_id in cache:
+            ctx, q, gt = cache[d.scene_id]
+        else:
+            idx = random_context_indices(d, context, seed, i, 0)
+            ctx, q, gt = context_from_indices(d, idx, echo_mags(d)), eval_queries(d), \
+                eval_targets(d)
+            if cache is not None:
+                cache[d.scene_id] = (ctx, q, gt)
+        pred = model.predict(ctx, q)
+        errs.append(float(stft_l1(torch.as_tensor(pred), torch.as_tensor(gt)).mean()))
+    return float(np.mean(errs))
+
+
+def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
+    info: DistInfo = init_distributed()
+    if a.threads:
+        torch.set_num_threads(a.threads)
+    out = Path(a.out)
+    last, best = out / "last.pt", out / "best.pt"
+    device = device_for(info)
+    torch.manual_seed(a.seed + info.rank)
+
+    train = load_split("train", a.data_profile, a.root, a.num_train_scenes)
+    val = load_split("val", a.data_profile, a.root, a.num_val_scenes)
+    spec_profile = train[0].spec_profile
+    sampler = ContextSampler(train, min_context=a.min_context, max_context=a.max_context,
+                             queries=a.queries, seed=a.seed * 1000 + info.rank)
+
+    def make_opt(params):  # noqa: ANN001, ANN202
+        return torch.optim.Adam(params, lr=a.lr)
+
+    step, best_val = 0, math.inf
+    if a.resume and last.exists():
+        model, opt, ckpt = resume(last, make_opt, spec_profile=spec_profile, map_location=device)
+        step = ckpt.step
+        best_val = float(ckpt.extra.get("best_val", math.inf))
+        states = ckpt.extra.get("sampler", {})
+        if str(info.rank) in states:
+            sampler.load_state(states[str(info.rank)])
+    else:
+        cfg = FSRIRConfig.preset_config(a.preset)
+        model = FSRIR(cfg)
+        model.check_compatible(spec_profile)
+        model.to(device)
+        opt = make_opt(model.parameters())
+    net = wrap_model(model, info)
+    fsrir = unwrap(net)
+
+    writer = None
+    if info.is_main:
+        out.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(out / "config.json", {"args": asdict(a), "model": asdict(fsrir.config),
+                                                "world_size": info.world_size,
+                                                "train_scenes": [d.scene_id for d in train],
+                                                "dataset_hash": _dataset_hash(train + val)})
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(out / "tb"))
+
+    stop = {"flag": False}
+
+    def on_signal(signum, frame):  # noqa: ANN001, ARG001
+        stop["flag"] = True
+
+    old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
+
+    def checkpoint(path: Path) -> None:
+        states = _gather_sampler_states(sampler, info)
+        if info.is_main:
+            save_checkpoint(path, fsrir, opt, step, {"best_val": best_val, "sampler": states,
+                                                     "args": asdict(a)})
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=a.steps, initial=step, desc="train-renderer", unit="step",
+               disable=not (a.progress and info.is_main))
+    t_start = t_ckpt = time.monotonic()
+    val_cache: dict[str, tuple] = {}
+    seen, t_rate = 0, time.monotonic()
+    history = []
+    try:
+        while step < a.steps and not stop["flag"]:
+            batch = {k: v.to(device) for k, v in sampler.sample(a.batch).items()}
+            target = batch.pop("target")
+            net.train()
+            pred = net(**batch)  # (B, K, 2, F, T) log magnitude
+            terms = renderer_loss(pred, target)
+            opt.zero_grad(set_to_none=True)
+            terms.total.backward()
+            if a.grad_clip > 0:
+                torch.nn.utils.clip_grad_norm_(net.parameters(), a.grad_clip)
+            opt.step()
+            step += 1
+            seen += a.batch * info.world_size
+            bar.update()
+            if writer is not None and step % 20 == 0:
+                for k, v in terms.as_dict().items():
+                    writer.add_scalar(k, v, step)
+                now = time.monotonic()
+                writer.add_scalar("perf/samples_per_s", seen / max(now - t_rate, 1e-9), step)
+                seen, t_rate = 0, now
+                bar.set_postfix_str(f"l1 {terms.as_dict()['losses/stft_l1'] * 1e3:.2f}e-3")
+            if step % a.val_every == 0 or step == a.steps:
+                if info.is_main:
+                    v = validate(fsrir, val, a.val_context, cache=val_cache)
+                    history.append({"step": step, "val_stft_l1": v})
+                    if writer is not None:
+                        writer.add_scalar("eval/val_stft_l1", v, step)
+                    if v < best_val:
+                        best_val = v
+                        save_checkpoint(best, fsrir, None, step, {"best_val": v,
+                                                                  "args": asdict(a)})
+                    bar.write(f"step {step}: val STFT L1 {v * 1e3:.3f}e-3 "
+                              f"(best {best_val * 1e3:.3f}e-3)")
+            elapsed = time.monotonic() - t_start
+            if a.max_minutes and elapsed > 60 * a.max_minutes:
+                stop["flag"] = True
+            if time.monotonic() - t_ckpt > 60 * a.checkpoint_minutes:
+                checkpoint(last)
+                t_ckpt = time.monotonic()
+    finally:
+        bar.close()
+        checkpoint(last)
+        signal.signal(signal.SIGINT, old[0])
+        signal.signal(signal.SIGTERM, old[1])
+        if writer is not None:
+            writer.close()
+        cleanup(info)
+    result = {"step": step, "best_val_stft_l1": best_val, "history": history,
+              "stopped_early": step < a.steps}
+    if info.is_main:
+        write_json_atomic(out / "train_result.json", result)
+    return result
+
+
+def _dataset_hash(scenes: list[SceneData]) -> str:
+    from activerir.io import config_hash
+
+    return config_hash(sorted((d.scene_id, d.meta.get("scene_digest", "")) for d in scenes))
+
+
+def _gather_sampler_states(sampler: ContextSampler, info: DistInfo) -> dict[str, object]:
+    state = sampler.state()
+    if not info.distributed:
+        return {"0": state}
+    import torch.distributed as dist
+
+    states: list[object] = [None] * info.world_size
+    dist.all_gather_object(states, state)
+    return {str(r): s for r, s in enumerate(states)}
+
+
+def cmd_train_renderer(a: TrainRendererArgs) -> int:
+    result = train_renderer(a)
+    print(json.dumps({k: v for k, v in result.items() if k != "history"}))
+    return 0
+
+
+__all__ = ["TrainRendererArgs", "cmd_train_renderer", "load_checkpoint", "train_renderer",
+           "validate"]
