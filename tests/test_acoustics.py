@@ -61,6 +61,12 @@ def direct_energy_db(w: np.ndarray) -> np.ndarray:
 
 # ---------------------------------------------------------------------------- binaural
 def test_source_on_the_left_is_louder_and_earlier_in_channel_0(room: AcousticSimulator) -> None:
+    """Acceptance 2: more direct-sound energy and an earlier onset in the left channel.
+
+    The onset difference is the interaural time difference, measured as the lag of the
+    low-passed cross-correlation: a threshold crossing is no onset measure with this HRTF
+    (its broadband peaks are aligned in both ears, and the shadowed ear's smeared response
+    crosses a threshold relative to its own peak earlier)."""
     left = render_one(room, (4.0, 5.0), (4.0, 3.0, 0.0))  # facing +x, source at +y: left
     right = render_one(room, (4.0, 1.0), (4.0, 3.0, 0.0))
     e_left, e_right = direct_energy_db(left), direct_energy_db(right)
@@ -99,13 +105,20 @@ def test_heading_quaternions_map_the_listener_frame() -> None:
 
 # ---------------------------------------------------------------------------- timing
 def test_direct_sound_arrives_after_distance_over_c(room: AcousticSimulator) -> None:
-    peaks = {}
-    for d in (1.0, 4.0):
-        w = render_one(room, (2.0 + d, 3.0), (2.0, 3.0, 0.0))
-        peaks[d] = metrics.direct_peak(np.abs(w).mean(0)) / FS
-    for d, t in peaks.items():
-        assert abs(t - d / C) < 1e-3, (d, t)
-    assert abs((peaks[4.0] - peaks[1.0]) - 3.0 / C) < 1e-3
+    """The direct-path peak of each ear comes distance / 343 m/s after time 0 within 1 ms, and
+    the delays grow by exactly 1 / c per metre (what is left is a constant latency of the
+    HRTF filter, about 0.75 ms)."""
+    distances = np.array([1.0, 2.5, 4.0, 5.5])
+    peaks = []
+    for d in distances:
+        w = render_one(room, (1.5 + d, 3.0), (1.5, 3.0, 0.0))
+        peaks.append([metrics.direct_peak(w[ch]) / FS for ch in range(2)])
+        peaks[-1].append(metrics.direct_peak(np.abs(w).mean(0)) / FS)
+    t = np.array(peaks)  # (distance, left / right / both)
+    assert (np.abs(t - distances[:, None] / C) < 1e-3).all(), t - distances[:, None] / C
+    slope, latency = np.polyfit(distances, t[:, 2], 1)
+    assert slope == pytest.approx(1 / C, rel=0.03)
+    assert 0.0 <= latency < 1e-3
 
 
 # ---------------------------------------------------------------------------- reverberation
@@ -380,3 +393,4 @@ def test_bench_engine_reports_both_timings() -> None:
     assert result["overhead_ratio"] == pytest.approx(
         result["wrapper_ms_per_rir"] / result["engine_ms_per_rir"])
     assert result["n_pairs"] == 3 and result["threads"] == os.cpu_count()
+    assert result["overhead_ratio_median"] > 0

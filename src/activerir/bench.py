@@ -30,45 +30,63 @@ def machine() -> dict[str, object]:
 
 
 def bench_sim(a: BenchArgs) -> dict[str, object]:
-    """The world: engine vs wrapper cost, camera throughput, noise floor, scene build time."""
+    """The world: engine vs wrapper cost, camera throughput, noise floor, scene build time.
+
+    Engine and wrapper run the same pairs with the same config (rays, threads, IR length),
+    interleaved pair by pair (see :func:`activerir.acoustics.bench.bench_engine`). The noise
+    floor of each spectrogram profile is measured with the rays of the dataset profile that
+    uses it (cpu: 500, paper: 1000), as the dataset stores it. The machine's load average is
+    reported at the start and the end: on a shared machine every number here is depressed.
+    """
     from activerir.acoustics.bench import bench_engine
     from activerir.acoustics.engine import AcousticSimulator, EngineConfig
     from activerir.acoustics.spectrogram import PROFILES, stft_l1, stft_mag
-    from activerir.data.profiles import get_data_profile
+    from activerir.data.profiles import DATA_PROFILES
     from activerir.scenes.generator import generate_scene
     from activerir.scenes.navgrid import build_navgrid
     from activerir.scenes.splits import split_specs
     from activerir.vision.bench import bench_rgbd
 
+    t_start = time.perf_counter()
+    load_start = os.getloadavg()
     specs = split_specs("train")[: a.scenes]
     build_s = []
     for spec in specs:
         t0 = time.perf_counter()
         scene = generate_scene(spec.seed, kind=spec.kind, area=spec.area, name=spec.name)
-        grid = build_navgrid(scene)
+        build_navgrid(scene)
         build_s.append(time.perf_counter() - t0)
     scene = generate_scene(specs[0].seed, kind=specs[0].kind, area=specs[0].area,
                            name=specs[0].name)
     grid = build_navgrid(scene)
-    prof = get_data_profile("cpu")
-    cfg = EngineConfig(indirect_rays=prof.indirect_rays,
-                       length=max(p.raw_length for p in PROFILES.values()))
+    length = max(p.raw_length for p in PROFILES.values())
+    cfg = EngineConfig(indirect_rays=DATA_PROFILES["cpu"].indirect_rays, length=length)
     out: dict[str, object] = {"scene": scene.name, "floor_area_m2": round(scene.floor_area, 1)}
-    out.update(bench_engine(scene, a.pairs, cfg))
-    out.update(bench_rgbd(scene, n_frames=a.frames, size=128))
+    out.update(bench_engine(scene, a.pairs, cfg, seed=a.seed))
+    out.update(bench_rgbd(scene, n_frames=a.frames, size=128, seed=a.seed))
 
     rng = np.random.default_rng(a.seed)
     src = grid.nodes[rng.integers(grid.num_nodes, size=a.pairs)]
     rcv = np.column_stack([grid.nodes[rng.integers(grid.num_nodes, size=a.pairs)],
                            rng.integers(4, size=a.pairs) * np.pi / 2])
-    sim = AcousticSimulator(scene, cfg)
-    w1, w2 = sim.render(src, rcv), sim.render(src, rcv)
-    out["noise_floor_stft_l1"] = {
-        name: float(stft_l1(stft_mag(w1, p), stft_mag(w2, p)).mean())
-        for name, p in PROFILES.items()
-    }
+    floors, floor_rays = {}, {}
+    for data in (DATA_PROFILES["cpu"], DATA_PROFILES["paper"]):
+        sp = PROFILES[data.spec_profile]
+        sim = AcousticSimulator(scene, EngineConfig(indirect_rays=data.indirect_rays,
+                                                    length=sp.raw_length))
+        w1, w2 = sim.render(src, rcv), sim.render(src, rcv)
+        sim.close()
+        floors[sp.name] = float(stft_l1(stft_mag(w1, sp), stft_mag(w2, sp)).mean())
+        floor_rays[sp.name] = data.indirect_rays
+    out["noise_floor_stft_l1"] = floors
+    out["noise_floor_rays"] = floor_rays
+    out["noise_floor_pairs"] = a.pairs
     out["scene_build_s"] = statistics.median(build_s)
     out["scene_build_s_max"] = max(build_s)
+    out["scene_build_what"] = f"generate_scene + build_navgrid, {len(build_s)} train scenes"
+    out["targets"] = {"overhead_ratio_max": 1.10, "rgbd_fps_min": 200.0}
+    out["load_average"] = {"start": list(load_start), "end": list(os.getloadavg())}
+    out["bench_s"] = time.perf_counter() - t_start
     out["machine"] = machine()
     return out
 

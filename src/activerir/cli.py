@@ -6,11 +6,11 @@ Every run logs its resolved config (as JSON) so that it can be replayed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from pathlib import Path
 
 from activerir.cliargs import add_dataclass_args, from_args
 from activerir.io import to_jsonable
@@ -81,12 +81,24 @@ def cmd_build_data(a: BuildDataArgs) -> int:
     return 0
 
 
+@contextlib.contextmanager
+def _user_errors(command: str) -> Iterator[None]:
+    """Bad input (an unknown scene, a pose off the floor, NaN) ends the command with its
+    message and exit status 1 instead of a traceback."""
+    try:
+        yield
+    except (ValueError, KeyError, FileNotFoundError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
+        raise SystemExit(f"activerir {command}: error: {msg}") from exc
+
+
 def cmd_show_scene(a: ShowSceneArgs) -> int:
     from activerir.scenes.resolve import resolve_scene
     from activerir.vision.show import show_scene
 
-    scene = resolve_scene(a.scene, profile=a.profile)
-    path = show_scene(scene, a.out, views=a.views)
+    with _user_errors("show-scene"):
+        scene = resolve_scene(a.scene, profile=a.profile)
+        path = show_scene(scene, a.out, views=a.views)
     print(f"wrote {path}")
     return 0
 
@@ -96,10 +108,12 @@ def cmd_rir(a: RirArgs) -> int:
     from activerir.scenes.resolve import resolve_scene
 
     if len(a.source) != 2 or len(a.receiver) != 3:
-        raise SystemExit("need --source X,Y and --receiver X,Y,THETA_DEG")
-    scene = resolve_scene(a.scene, profile=a.profile)
-    path = render_rir_wav(scene, a.source, a.receiver, a.out, profile=a.profile, rays=a.rays,
-                          seconds=a.seconds)
+        raise SystemExit(f"activerir rir: error: need --source X,Y and --receiver X,Y,THETA_DEG, "
+                         f"got --source {a.source} --receiver {a.receiver}")
+    with _user_errors("rir"):
+        scene = resolve_scene(a.scene, profile=a.profile)
+        path = render_rir_wav(scene, a.source, a.receiver, a.out, profile=a.profile,
+                              rays=a.rays, seconds=a.seconds)
     print(f"wrote {path}")
     return 0
 

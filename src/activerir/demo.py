@@ -34,12 +34,30 @@ def run_demo(out: str | Path, root: str | Path) -> dict[str, object]:
     summary["rir_wav"] = str(render_rir_wav(scene, tuple(src), (rcv[0], rcv[1], 90.0),
                                             out / "rir.wav", profile="tiny"))
     summary["source"], summary["receiver"] = src.tolist(), [*rcv.tolist(), 90.0]
-    try:
-        from activerir.demo_stages import run_stages
-    except ModuleNotFoundError:
-        pass
-    else:
-        summary.update(run_stages(out, root))
+    summary["renderers"] = _renderers(test, out)
     write_json_atomic(out / "summary.json", summary)
     print(json.dumps(summary, indent=2))
     return summary
+
+
+def _renderers(test: list, out: Path) -> dict[str, object]:
+    """The committed FS-RIR (if this checkout has it) against the training-free baselines on
+    the tiny test scene, over context sizes: a table in the summary and a plot."""
+    from activerir.evaluation.cli import model_factory
+    from activerir.evaluation.renderer_eval import EvalSettings, evaluate, plot_reports
+    from activerir.evaluation.weights import default_weights
+
+    specs = ["nearest", "mean"]
+    weights = default_weights()
+    if weights is not None:
+        specs.insert(0, str(weights))
+    settings = EvalSettings(context_sizes=(1, 5, 20), contexts_per_scene=2)
+    reports = []
+    for spec in specs:
+        name, factory = model_factory(spec, test[0].spec_profile)
+        reports.append(evaluate(factory, test, settings, name=name, progress=False))
+    table = {str(r["model"]): {str(row["context_size"]): round(row["stft_l1_mean"] * 1e3, 3)
+                               for row in r["rows"]} for r in reports}
+    return {"stft_l1_1e-3": table, "weights": str(weights) if weights else None,
+            "noise_floor_1e-3": round(float(reports[0]["noise_floor_stft_l1"]) * 1e3, 3),
+            "plot": str(plot_reports(reports, out / "renderers.png"))}

@@ -3,8 +3,8 @@ through :meth:`AcousticSimulator.render`, measured in the same run (the CLI prin
 
 The direct loop is what a user of ``rlr_audio_propagation`` would write: one context with the
 same material database, mesh and settings, one binaural listener and one source moved to
-each pair, ``simulate()`` and ``get_audio()``. Pairs have distinct sources, so the wrapper
-makes one engine call per pair too and the ratio measures its overhead alone.
+each pair, ``simulate()`` and ``get_audio()``. The wrapper renders the same pairs one call per
+pair, so the ratio measures its overhead alone (input checks, output capture, cropping).
 """
 
 from __future__ import annotations
@@ -86,13 +86,17 @@ def bench_engine(scene: Scene, n_pairs: int = 20, config: EngineConfig | None = 
                  rounds: int = 2, seed: int = 0) -> dict[str, Any]:
     """Time the engine directly and through the wrapper on the same pairs and settings.
 
-    The two loops alternate for ``rounds`` rounds (so load from other processes hits both);
-    each method's time is its total over the rounds.
+    Both get the same pairs, the same engine config (rays, threads, IR length) and one engine
+    call per pair. The two are interleaved pair by pair, which of them goes first alternating
+    from pair to pair and round to round, so a burst of load from other processes hits both
+    alike; ``rounds`` passes over the pairs after one warm-up pass.
 
     Returns:
-        ``engine_ms_per_rir``, ``wrapper_ms_per_rir``, ``overhead_ratio`` (wrapper / engine,
-        target at most 1.10), and the settings: ``n_pairs``, ``rounds``, ``threads``,
-        ``indirect_rays``, ``sample_rate``, ``length``, ``scene``.
+        ``engine_ms_per_rir``, ``wrapper_ms_per_rir`` (mean over pairs and rounds),
+        ``overhead_ratio`` (wrapper / engine total time, target at most 1.10),
+        ``overhead_ratio_median`` (median over pairs of the per-pair ratio: robust to load
+        bursts), and the settings: ``n_pairs``, ``rounds``, ``threads``, ``indirect_rays``,
+        ``sample_rate``, ``length``, ``scene``.
     """
     if n_pairs < 1 or rounds < 1:
         raise ValueError(f"n_pairs and rounds must be >= 1, got {n_pairs} and {rounds}")
@@ -106,34 +110,49 @@ def bench_engine(scene: Scene, n_pairs: int = 20, config: EngineConfig | None = 
     ctx = _direct_context(scene, config, out)
     sim = AcousticSimulator(scene, config)
 
-    def direct() -> None:
-        for i in range(n_pairs):
-            ctx.set_listener_position(0, ears[i])
-            ctx.set_listener_orientation_quaternion(0, quats[i])
-            ctx.set_source_position(0, src3[i])
-            ctx.simulate()
-            ctx.get_audio()
+    def direct(i: int) -> None:
+        ctx.set_listener_position(0, ears[i])
+        ctx.set_listener_orientation_quaternion(0, quats[i])
+        ctx.set_source_position(0, src3[i])
+        ctx.simulate()
+        ctx.get_audio()
 
-    def wrapped() -> None:
-        sim.render(src, rcv)
+    def wrapped(i: int) -> None:
+        sim.render(src[i:i + 1], rcv[i:i + 1])
+
+    def timed(fn: Any, i: int) -> float:
+        t0 = time.perf_counter()
+        fn(i)
+        return time.perf_counter() - t0
 
     with out.capture():  # warm-up (first calls allocate)
-        direct()
-    wrapped()
-    totals = {"engine": 0.0, "wrapper": 0.0}
-    for _ in range(rounds):
-        for name, fn in (("engine", direct), ("wrapper", wrapped)):
-            t0 = time.perf_counter()
-            fn()
-            totals[name] += time.perf_counter() - t0
+        for i in range(n_pairs):
+            direct(i)
+    for i in range(n_pairs):
+        wrapped(i)
+    engine_s = np.zeros((rounds, n_pairs))
+    wrapper_s = np.zeros((rounds, n_pairs))
+    # The direct loop's engine output is kept off stdout too (one capture around each pass,
+    # so the direct timing carries none of the wrapper's per-call redirection).
+    for r in range(rounds):
+        for i in range(n_pairs):
+            if (i + r) % 2 == 0:
+                with out.capture():
+                    engine_s[r, i] = timed(direct, i)
+                wrapper_s[r, i] = timed(wrapped, i)
+            else:
+                wrapper_s[r, i] = timed(wrapped, i)
+                with out.capture():
+                    engine_s[r, i] = timed(direct, i)
     sim.close()
     out.close()
-    engine_ms = 1e3 * totals["engine"] / (rounds * n_pairs)
-    wrapper_ms = 1e3 * totals["wrapper"] / (rounds * n_pairs)
+    engine_ms = 1e3 * float(engine_s.mean())
+    wrapper_ms = 1e3 * float(wrapper_s.mean())
     return {
         "engine_ms_per_rir": engine_ms,
         "wrapper_ms_per_rir": wrapper_ms,
         "overhead_ratio": wrapper_ms / engine_ms,
+        "overhead_ratio_median": float(np.median(wrapper_s.sum(0) / engine_s.sum(0))),
         "n_pairs": n_pairs,
         "rounds": rounds,
         "threads": config.thread_count,

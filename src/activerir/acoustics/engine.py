@@ -316,6 +316,7 @@ class AcousticSimulator:
         self._efficiency = float("nan")
         self._recent_efficiency: deque[float] = deque(maxlen=EFFICIENCY_WINDOW)
         self._n_listeners = 0
+        self._ctx: Any = None  # the engine context (rlr_audio_propagation.Context)
         bounds = scene.bounds
         self._lo, self._hi = bounds[0], bounds[1]
         if not (self._lo[2] < self.config.ear_height < self._hi[2]):
@@ -330,30 +331,8 @@ class AcousticSimulator:
               else engine_material_database(scene.materials))
         validate_material_database(db, categories)
 
-        self._ctx = _engine_call(self._out, "creating its context", rlr.Context,
-                                 self.config.engine_config())
-        where = f"for scene {scene.name}"
-        # The engine reads the file when it is set, so the temporary copy can go right away.
-        with tempfile.TemporaryDirectory(prefix="activerir-materials-") as tmp:
-            path = Path(tmp) / "materials.json"
-            path.write_text(json.dumps(db))
-            _engine_call(self._out, f"loading the material database {where}",
-                         self._ctx.set_material_database_json, str(path))
-
-        ctx = self._ctx
-        _engine_call(self._out, f"adding the mesh object {where}", ctx.add_object)
-        _engine_call(self._out, f"loading the mesh vertices {where}", ctx.add_mesh_vertices,
-                     scene.vertices.astype(np.float32).ravel().tolist())
-        for i, category in zip(used, categories, strict=True):
-            faces = scene.faces[scene.face_material == i]
-            # A category matching no material only prints a warning ("... was not found.
-            # Using default material instead.") and gets absorption 0.1.
-            _engine_call(self._out, f"finding a material for mesh category {category!r} "
-                         f"{where}", ctx.add_mesh_indices, faces.ravel().tolist(), 3, category,
-                         fail_if="was not found")
-        _engine_call(self._out, f"finalizing the mesh {where}", ctx.finalize_object_mesh, 0)
-        _engine_call(self._out, f"adding the source {where}", ctx.add_source)
-        self._set_listener_count(1)  # loads the HRTF now: a bad SOFA file fails here
+        self._db, self._used, self._categories = db, used, categories
+        self._open_context(1)  # loads the HRTF now: a bad SOFA file fails here
 
     # ------------------------------------------------------------------ public API
     @property
@@ -448,10 +427,48 @@ class AcousticSimulator:
                           f"reverberation will be too weak", RuntimeWarning, stacklevel=3)
         return out
 
+    def _open_context(self, listeners: int) -> None:
+        """A fresh engine context holding the mesh, one source and ``listeners`` listeners.
+
+        Changing the listener count of a context that has simulated corrupts the engine's
+        memory (seen: a segfault or a bare SystemError reading the IR after going from 1 to 10
+        listeners), so a new count gets a new context; creating one takes a few milliseconds.
+        """
+        self._ctx = None
+        self._n_listeners = 0
+        scene, used, categories, db = self.scene, self._used, self._categories, self._db
+        self._ctx = _engine_call(self._out, "creating its context", self._rlr.Context,
+                                 self.config.engine_config())
+        where = f"for scene {scene.name}"
+        # The engine reads the file when it is set, so the temporary copy can go right away.
+        with tempfile.TemporaryDirectory(prefix="activerir-materials-") as tmp:
+            path = Path(tmp) / "materials.json"
+            path.write_text(json.dumps(db))
+            _engine_call(self._out, f"loading the material database {where}",
+                         self._ctx.set_material_database_json, str(path))
+
+        ctx = self._ctx
+        _engine_call(self._out, f"adding the mesh object {where}", ctx.add_object)
+        _engine_call(self._out, f"loading the mesh vertices {where}", ctx.add_mesh_vertices,
+                     scene.vertices.astype(np.float32).ravel().tolist())
+        for i, category in zip(used, categories, strict=True):
+            faces = scene.faces[scene.face_material == i]
+            # A category matching no material only prints a warning ("... was not found.
+            # Using default material instead.") and gets absorption 0.1.
+            _engine_call(self._out, f"finding a material for mesh category {category!r} "
+                         f"{where}", ctx.add_mesh_indices, faces.ravel().tolist(), 3, category,
+                         fail_if="was not found")
+        _engine_call(self._out, f"finalizing the mesh {where}", ctx.finalize_object_mesh, 0)
+        _engine_call(self._out, f"adding the source {where}", ctx.add_source)
+        self._set_listener_count(listeners)
+
     def _set_listener_count(self, m: int) -> None:
         """Make ``m`` binaural listeners; kept while the number stays the same (re-adding
         them reloads the HRTF)."""
         if self._n_listeners == m:
+            return
+        if self._n_listeners:
+            self._open_context(m)
             return
         ctx, cfg = self._ctx, self.config
         ctx.clear_listeners()
@@ -468,10 +485,10 @@ class AcousticSimulator:
 
     def _simulate(self, source: np.ndarray, ears: np.ndarray, quats: np.ndarray) -> np.ndarray:
         """One engine call: one source, len(ears) binaural listeners -> (M, 2, length)."""
-        ctx, cfg, out = self._ctx, self.config, self._out
         m = len(ears)
+        self._set_listener_count(m)  # may open a new context: read self._ctx after it
+        ctx, cfg, out = self._ctx, self.config, self._out
         where = f"for scene {self.scene.name}"
-        self._set_listener_count(m)
         for i in range(m):
             ctx.set_listener_position(i, ears[i].tolist())
             ctx.set_listener_orientation_quaternion(i, quats[i].tolist())

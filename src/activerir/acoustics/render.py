@@ -39,6 +39,14 @@ def render_rir_wav(scene: Scene, source: tuple[float, ...], receiver: tuple[floa
 
     src = np.asarray(source, dtype=np.float64)
     rcv = np.asarray(receiver, dtype=np.float64)
+    if src.shape != (2,) or rcv.shape != (3,):
+        raise ValueError(f"source must be (x, y) and receiver (x, y, theta_deg), got "
+                         f"{tuple(src.tolist())} and {tuple(rcv.tolist())}")
+    if not np.isfinite(rcv[2]):
+        raise ValueError(f"receiver {tuple(rcv.tolist())}: heading {rcv[2]} is not a finite "
+                         f"angle in degrees")
+    if not (np.isfinite(seconds) and seconds > 0):
+        raise ValueError(f"seconds must be a positive duration, got {seconds}")
     check_navigable_point(scene, src, "source")
     check_navigable_point(scene, rcv[:2], "receiver")
     prof = get_data_profile(profile)

@@ -64,7 +64,8 @@ def get_profile(name: str | SpecProfile) -> SpecProfile:
     try:
         return PROFILES[name]
     except KeyError:
-        raise KeyError(f"unknown spectrogram profile {name!r}; known: {', '.join(PROFILES)}") from None
+        raise KeyError(f"unknown spectrogram profile {name!r}; known: "
+                       f"{', '.join(PROFILES)}") from None
 
 
 def fit_length(wave: np.ndarray, length: int) -> np.ndarray:

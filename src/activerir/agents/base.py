@@ -35,9 +35,11 @@ class Agent:
                  seed: int | None = None) -> None:
         self.time_budget, self.sample_budget = time_budget, sample_budget
         self.rng = np.random.default_rng(seed)
-        self._t: np.ndarray | None = None  # steps since each episode's start
-        self._last_pose: np.ndarray | None = None
-        self._last_motion: np.ndarray | None = None
+        # per-episode state, sized by the first act: steps since each episode's start, and
+        # the previous pose reading and motion (for collision inference)
+        self._t = np.zeros(0, np.int64)
+        self._last_pose = np.zeros((0, 4), np.float32)
+        self._last_motion = np.zeros(0, np.int64)
 
     # ------------------------------------------------------------------ interface
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None
@@ -47,7 +49,7 @@ class Agent:
         if not batched:
             obs = {k: np.asarray(v)[None] for k, v in obs.items()}
         b = len(obs["time_left"])
-        if self._t is None or len(self._t) != b:
+        if len(self._t) != b:
             self._t = np.zeros(b, np.int64)
             self._last_pose = np.zeros((b, 4), np.float32)
             self._last_motion = np.full(b, -1, np.int64)
@@ -78,13 +80,12 @@ class Agent:
 
     def samples(self, obs: dict[str, np.ndarray]) -> np.ndarray:
         """(B,) whether to sample; default: every T / N steps, from the first."""
-        return self._t % max(1, self.time_budget // self.sample_budget) == 0
+        return np.asarray(self._t % max(1, self.time_budget // self.sample_budget) == 0)
 
     # ------------------------------------------------------------------ helpers
     @property
     def steps(self) -> np.ndarray:
         """(B,) steps taken in each current episode before this action."""
-        assert self._t is not None
         return self._t
 
     def _collisions(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None,

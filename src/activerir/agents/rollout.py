@@ -103,7 +103,7 @@ def save_picture(env: ActiveAcousticSamplingEnv, record: dict[str, Any], path: P
         for j, p in enumerate(spx):
             ax.annotate(str(j + 1), p, color="tab:red", fontsize=7, xytext=(3, 3),
                         textcoords="offset points")
-    ax.legend(loc="upper right", fontsize=7, framealpha=0.8)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, 0.0), ncol=5, fontsize=7, framealpha=0.8)
     ax.set_title(f"{record['agent']} on {record['scene_id']} (seed {record['seed']}): "
                  f"{len(record['samples']['poses'])} samples, "
                  f"{record['explored_area']:.1f} m2 seen, "
@@ -161,14 +161,15 @@ def run_rollouts(agent_name: str, split: str = "val", episodes: int = 4,
 
 def summary_table(agent_name: str, rows: list[dict[str, Any]]) -> str:
     """A plain-text table: one line per episode and their mean."""
-    head = (f"{'agent':<9} {'ep':>3} {'scene':<14} {'samples':>7} {'area m2':>8} "
+    w = max([14] + [len(r["scene_id"]) for r in rows])
+    head = (f"{'agent':<9} {'ep':>3} {'scene':<{w}} {'samples':>7} {'area m2':>8} "
             f"{'collide':>7} {'return':>10} {'STFT L1 e-3':>11}")
     lines = [head, "-" * len(head)]
     for i, r in enumerate(rows):
-        lines.append(f"{agent_name:<9} {i:>3} {r['scene_id']:<14} "
+        lines.append(f"{agent_name:<9} {i:>3} {r['scene_id']:<{w}} "
                      f"{len(r['samples']['poses']):>7} {r['explored_area']:>8.1f} "
                      f"{r['collisions']:>7} {r['return']:>10.1f} {r['final_error'] * 1e3:>11.3f}")
-    lines.append(f"{agent_name:<9} {'all':>3} {'(mean)':<14} "
+    lines.append(f"{agent_name:<9} {'all':>3} {'(mean)':<{w}} "
                  f"{np.mean([len(r['samples']['poses']) for r in rows]):>7.1f} "
                  f"{np.mean([r['explored_area'] for r in rows]):>8.1f} "
                  f"{np.mean([r['collisions'] for r in rows]):>7.1f} "

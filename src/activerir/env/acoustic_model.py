@@ -67,8 +67,11 @@ class Queries:
 class AcousticModel(Protocol):
     """Anything that predicts RIR spectrograms from a context."""
 
-    #: the spectrogram profile of its predictions (see activerir.acoustics.spectrogram)
-    spec_profile: str
+    @property
+    def spec_profile(self) -> str:
+        """The spectrogram profile of its predictions (see activerir.acoustics.spectrogram);
+        a plain attribute satisfies it."""
+        ...
 
     def predict(self, context: Context, queries: Queries) -> np.ndarray:
         """(K, 2, F, T) float32 linear-magnitude spectrograms, one per query."""

@@ -1,4 +1,5 @@
-"""Environment speed benchmark: ``python -m activerir.env.bench [--root R --profile P]``.
+"""Environment speed benchmark: ``activerir bench env`` or
+``python -m activerir.env.bench [--root R --profile P]``.
 
 Measures steps per second of the single environment and of the batched one (64 episodes,
 64 x 64 images), both without the acoustic reward (its weight set to 0: it is the acoustic
@@ -13,8 +14,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -33,15 +35,41 @@ def _steps_per_s(step, n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
+DEFAULT_ROOT = ".cache/data"
+
+
+def bench_data(root: str | None = None, profile: str | None = None, split: str = "train",
+               log: Callable[[str], None] = print) -> tuple[list[SceneData], dict[str, object]]:
+    """The benchmark's scenes and a description of them: ``split`` of ``profile`` (default
+    ``$ACTIVERIR_DATA_PROFILE`` or tiny) under ``root`` (default ``$ACTIVERIR_DATA_ROOT`` or
+    .cache/data). A missing or stale tiny split is built there first (about a minute)."""
+    from activerir.data.build import BuildConfig, build_split, load_split
+    from activerir.io import StaleFileError
+
+    root = root or os.environ.get(ROOT_VAR) or DEFAULT_ROOT
+    profile = profile or os.environ.get(PROFILE_VAR) or "tiny"
+    try:
+        scenes = load_split(split, profile, root)
+    except (FileNotFoundError, StaleFileError):
+        if profile != "tiny":
+            raise
+        build_split(BuildConfig(split=split, profile=profile, root=root, progress=False),
+                    log=log)
+        scenes = load_split(split, profile, root)
+    desc = {"root": str(root), "profile": profile, "split": split,
+            "scenes": [s.scene_id for s in scenes],
+            "nodes": int(sum(s.num_nodes for s in scenes))}
+    return scenes, desc
+
+
 def bench_env(scenes: Sequence[SceneData] | None = None, num_envs: int = 64,
               image_size: int = 64, steps: int = 2000, batched_steps: int = 200, seed: int = 0,
-              ) -> dict[str, float]:
-    """Speeds on ``scenes`` (default: the tiny train split under ``$ACTIVERIR_DATA_ROOT`` or
-    ``data``; see the module docstring); all rates in steps per second."""
+              ) -> dict[str, object]:
+    """Speeds on ``scenes`` (default: :func:`bench_data`'s; see the module docstring); all
+    rates in steps per second, ``data`` says which scenes were used."""
+    data: dict[str, object] = {"scenes": [s.scene_id for s in scenes or []]}
     if scenes is None:
-        from activerir.env.environment import load_scenes
-
-        scenes = load_scenes("train", os.environ.get(PROFILE_VAR, "tiny"), None, None)
+        scenes, data = bench_data(log=lambda m: print(m, file=sys.stderr))
     rng = np.random.default_rng(seed)
     env = ActiveAcousticSamplingEnv(scenes=scenes, reward=NO_ACOUSTIC, image_size=image_size)
     env.reset(seed=seed)
@@ -91,6 +119,7 @@ def bench_env(scenes: Sequence[SceneData] | None = None, num_envs: int = 64,
 
     raw_rate = _steps_per_s(raw, batched_steps) * num_envs
     return {
+        "data": data,
         "single_env_steps_per_s": single_rate,
         "batched_steps_per_s": batched_rate,
         "num_envs": float(num_envs),
@@ -104,14 +133,17 @@ def bench_env(scenes: Sequence[SceneData] | None = None, num_envs: int = 64,
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--root", default=os.environ.get(ROOT_VAR, "data"), help="dataset root")
-    p.add_argument("--profile", default=os.environ.get(PROFILE_VAR, "tiny"),
-                   help="dataset profile")
+    p.add_argument("--root", default=None, help=f"dataset root (default: ${ROOT_VAR} or "
+                   f"{DEFAULT_ROOT})")
+    p.add_argument("--profile", default=None, help=f"dataset profile (default: ${PROFILE_VAR} "
+                   "or tiny)")
     p.add_argument("--split", default="train")
     args = p.parse_args(argv)
-    from activerir.data.build import load_split
-
-    print(json.dumps(bench_env(load_split(args.split, args.profile, args.root)), indent=2))
+    scenes, data = bench_data(args.root, args.profile, args.split,
+                              log=lambda m: print(m, file=sys.stderr))
+    result = bench_env(scenes)
+    result["data"] = data
+    print(json.dumps(result, sort_keys=True))  # the last line: one JSON object
 
 
 if __name__ == "__main__":

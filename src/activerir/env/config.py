@@ -45,11 +45,12 @@ class RewardConfig:
       sample, else 0 (also once the budget is spent, when Sample acts as Skip). L is the
       acoustic model's STFT L1 on ``num_queries`` fixed queries of the scene's training pool
       (``scope="global"``: their mean) or on the fixed query nearest to the agent
-      (``scope="local"``). Before the first sample the context is empty and L_0 is the error of
-      predicting all-zero spectrograms (the mean magnitude of the targets).
+      (``scope="local"``). The first sample earns rA = 0: an empty context predicts nothing,
+      so L is defined from the first sample on (``info["acoustic_error"]`` is None before).
     - ``coverage`` rV = (V_t - V_{t-1}) / V_{t-1}, V the explored map area (m^2).
     - ``novelty`` rN = 1 / sqrt(n), n the visit count of the agent's 1 m cell after the move.
-    - ``final`` rF = -L_T * PAPER_ERROR / reference_error on the last step, else 0.
+    - ``final`` rF = -L_T * PAPER_ERROR / reference_error on the last step, else 0 (with no
+      sample taken, L_T is the error of predicting silence, the mean target magnitude).
 
     Scale: the paper's weights (lA = 2e5, lV = 2e2, lN = 10) were set for errors around 8e-3.
     ``reference_error`` states the typical error of the acoustic model on our data; errors are

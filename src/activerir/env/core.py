@@ -129,6 +129,7 @@ class EpisodeBatch:
         self.ignored = np.zeros(b, bool)
         self.components = np.zeros((len(COMPONENTS), b))
         self.errors: list[np.ndarray | None] = [None] * b  # per-query errors of the context
+        self.error_mean = np.full(b, np.nan)  # their mean L_t (NaN: no sample yet)
         self.started = np.zeros(b, bool)
 
     @property
@@ -171,9 +172,9 @@ class EpisodeBatch:
         self.explored[rows] = mark_views(self.grid, tab.explored, tab.occupied, view, rows)
         self.grid[rows, tab.view_cell[view]] |= VISITED
         self.visits[rows, tab.view_coarse[view]] = 1
-        for r, s in zip(rows, starts, strict=True):
-            self.errors[r] = (tab.scenes[s.scene].query_err0.copy()
-                              if self.model is not None else None)
+        for r in rows:
+            self.errors[r] = None  # an empty context has no prediction yet
+        self.error_mean[rows] = np.nan
         self.started[rows] = True
 
     # ------------------------------------------------------------------ step
@@ -230,7 +231,11 @@ class EpisodeBatch:
                 comp[0, i] = self._acoustic_gain(int(rows[i])) * rcfg.error_gain
             if rcfg.final != 0.0:
                 for i in np.flatnonzero(t >= cfg.time_budget):
-                    comp[3, i] = -float(self.errors[rows[i]].mean()) * rcfg.error_gain
+                    r = int(rows[i])
+                    err = self.errors[r]
+                    if err is None:  # nothing sampled: the error of predicting silence
+                        err = tab.scenes[self.scene[r]].query_err0
+                    comp[3, i] = -float(err.mean()) * rcfg.error_gain
         self.components[:, rows] = comp
         weights = np.array([rcfg.acoustic, rcfg.coverage, rcfg.novelty, rcfg.final])
         return weights @ comp
@@ -240,6 +245,14 @@ class EpisodeBatch:
         prev = self.errors[row]
         new = self.context_errors(row)
         self.errors[row] = new
+        self.error_mean[row] = new.mean()
+        if prev is None:
+            # The first sample: a renderer predicts nothing from an empty context, so there is
+            # no L_{t-1} to improve on. Scoring it against predicting silence instead would
+            # make the first sample's reward a large constant of the model's bias (negative
+            # for NearestEchoModel, whose echoes are louder than distant RIRs), teaching
+            # the policy not to sample at all.
+            return 0.0
         scope = self.cfg.reward.scope
         local = None
         if scope == "local":
@@ -253,6 +266,7 @@ class EpisodeBatch:
         """(K,) errors of the model on the fixed queries given episode ``row``'s context."""
         st = self.tables.scenes[self.scene[row]]
         q = st.query_index
+        assert self.model is not None, "context_errors needs the reward's acoustic model"
         pred = self.model.predict(self.context_of(row), Queries(st.scene.pool_src[q],
                                                                  st.scene.pool_rcv[q]))
         return query_errors(np.asarray(pred, np.float32), st.query_mag)
@@ -341,7 +355,7 @@ class EpisodeBatch:
         """Batched info: the keys of :meth:`episode_info` as arrays with a leading (R,) axis,
         contexts flattened to ``context_<key>`` and padded to N (indices -1, poses NaN;
         ``context_count`` real entries), ``visit_counts`` flat, padded to the largest scene's
-        grid, and ``acoustic_error`` NaN without a model."""
+        grid, and ``acoustic_error`` NaN without a model or before the first sample."""
         tab = self.tables
         views = self.context[rows]
         real = views >= 0
@@ -354,7 +368,7 @@ class EpisodeBatch:
         view = self.view[rows]
         ids = tab.scene_ids
         return {
-            "scene_id": np.array([ids[s] for s in self.scene[rows]], dtype=object),
+            "scene_id": np.array(ids, dtype=object)[self.scene[rows]],
             "t": self.t[rows].copy(),
             "node": view // 4 - tab.node_offset[self.scene[rows]],
             "heading": view % 4,
@@ -370,8 +384,7 @@ class EpisodeBatch:
             "visit_counts": self.visits[rows].copy(),
             "collision": self.collided[rows].copy(),
             "sample_ignored": self.ignored[rows].copy(),
-            "acoustic_error": np.array([np.nan if self.errors[r] is None
-                                        else float(self.errors[r].mean()) for r in rows]),
+            "acoustic_error": self.error_mean[rows].copy(),
             "reward_components": {c: self.components[i, rows].copy()
                                   for i, c in enumerate(COMPONENTS)},
         }

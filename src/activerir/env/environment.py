@@ -22,7 +22,7 @@ at the samples, ``echo_index`` and ``view_index`` (C,) indices into the scene's
 ``step`` (C,) when each was taken}; ``explored_area`` (m^2); ``visit_count`` (this cell's) and
 ``visit_counts`` (the scene's 1 m grid); ``collision``; ``sample_ignored`` (Sample asked with
 the budget spent); ``acoustic_error`` (the reward's L_t on its fixed training-pool queries, None
-without a model); ``reward_components`` (unweighted, see
+without a model or before the first sample); ``reward_components`` (unweighted, see
 :class:`~activerir.env.config.RewardConfig`).
 """
 
@@ -45,7 +45,7 @@ from activerir.env.config import NUM_ACTIONS, EnvConfig, PoseNoise, RewardConfig
 from activerir.env.core import EpisodeBatch, draw_start
 from activerir.env.mapping import MAP_CHANNELS
 from activerir.env.models import NearestEchoModel
-from activerir.env.tables import EnvTables, build_env_tables
+from activerir.env.tables import EnvTables, build_env_tables, camera_config
 
 #: environment variables naming the dataset a bare ``gym.make(ENV_ID)`` loads
 ROOT_VAR, PROFILE_VAR = "ACTIVERIR_DATA_ROOT", "ACTIVERIR_DATA_PROFILE"
@@ -88,9 +88,9 @@ def load_scenes(split: str, profile: str | None, data_root: str | Path | None,
     if scenes is None:
         from activerir.data.build import load_split
 
-        prof = profile or os.environ.get(PROFILE_VAR, "cpu")
+        prof: str | None = profile or os.environ.get(PROFILE_VAR, "cpu")
         root = data_root or os.environ.get(ROOT_VAR, "data")
-        scenes = load_split(split, prof, root)
+        scenes = load_split(split, prof or "cpu", root)
     else:
         scenes = list(scenes)
         prof = profile
@@ -117,16 +117,19 @@ def check_model(model: AcousticModel, tables: EnvTables) -> None:
 def observation_space(tables: EnvTables, cfg: EnvConfig) -> spaces.Dict:
     h = tables.image_size
     s = cfg.map_size
-    max_depth = float(tables.depth.max()) if tables.depth.size else 1.0
+    # the camera's range bounds every depth frame of every split (the tables clip to it)
+    max_depth = float(camera_config(tables.scenes[0].scene).max_depth)
     unit = spaces.Box(0.0, 1.0, (1,), np.float32)
     return spaces.Dict({
         "rgb": spaces.Box(0, 255, (h, h, 3), np.uint8),
-        "depth": spaces.Box(0.0, max(max_depth, 1e-3), (h, h, 1), np.float32),
+        "depth": spaces.Box(0.0, max_depth, (h, h, 1), np.float32),
         "map": spaces.Box(0, 255, (s, s, len(MAP_CHANNELS)), np.uint8),
         "pose": spaces.Box(np.array([-POSE_BOUND, -POSE_BOUND, -1, -1], np.float32),
                            np.array([POSE_BOUND, POSE_BOUND, 1, 1], np.float32), (4,),
                            np.float32),
-        "echo": spaces.Box(float(np.log(LOG_EPS)), ECHO_HIGH, tables.echo_shape, np.float32),
+        # 1 below log(eps): float32 rounding of log(0 + eps) must not leave the box
+        "echo": spaces.Box(float(np.log(LOG_EPS)) - 1.0, ECHO_HIGH, tables.echo_shape,
+                           np.float32),
         "time_left": unit,
         "samples_left": unit,
     })
@@ -157,6 +160,8 @@ class ActiveAcousticSamplingEnv(gym.Env):
         acoustic_model: the model of the acoustic reward (default :class:`NearestEchoModel`).
         config: a base :class:`EnvConfig`; the arguments above override its fields.
         render_mode: None or ``"rgb_array"``.
+        tables: precomputed :class:`EnvTables` to share between environments of one config
+            (beats loading scenes; they must have been built for this config's geometry).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -168,7 +173,7 @@ class ActiveAcousticSamplingEnv(gym.Env):
                  image_size: int | None = None, map_size: int | None = None,
                  pose_noise: PoseNoise | Mapping[str, Any] | None = None,
                  acoustic_model: AcousticModel | None = None, config: EnvConfig | None = None,
-                 render_mode: str | None = None) -> None:
+                 render_mode: str | None = None, tables: EnvTables | None = None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode {render_mode!r}: expected None or 'rgb_array'")
         self.render_mode = render_mode
@@ -177,14 +182,17 @@ class ActiveAcousticSamplingEnv(gym.Env):
                                      image_size=image_size, map_size=map_size,
                                      pose_noise=pose_noise)
         self.split = split
-        self.tables = build_env_tables(load_scenes(split, profile, data_root, scenes),
-                                       self.config)
-        if acoustic_model is None:
-            acoustic_model = NearestEchoModel(spec_profile=self.tables.scenes[0].scene.spec_profile)
-        check_model(acoustic_model, self.tables)
-        self.acoustic_model = acoustic_model
+        if tables is None:
+            tables = build_env_tables(load_scenes(split, profile, data_root, scenes),
+                                      self.config)
+        tables.check_config(self.config)
+        self.tables = tables
+        model: AcousticModel = (acoustic_model if acoustic_model is not None else
+                                NearestEchoModel(self.tables.scenes[0].scene.spec_profile))
+        check_model(model, self.tables)
+        self.acoustic_model = model
         self.core = EpisodeBatch(self.tables, self.config, 1,
-                                 acoustic_model if self.config.reward.needs_model else None)
+                                 model if self.config.reward.needs_model else None)
         self.observation_space = observation_space(self.tables, self.config)
         self.action_space = spaces.Discrete(NUM_ACTIONS)
         self._row = np.zeros(1, np.int64)

@@ -3,8 +3,9 @@
 Every episode owns one flat ``uint32`` grid of ``rows * cols`` cells. A cell's four bytes are
 the four channels of the map observation (:data:`MAP_CHANNELS`: occupied, explored, visited by
 the agent, sampled there), each 0 or 255, so an observation crop is one gather viewed as bytes.
-A grid starts empty; a step ORs in the cells its view marks. Those cells are precomputed per (node, heading) at load, so marking B
-episodes is one gather plus one scatter over the concatenated cell lists (a CSR table).
+A grid starts empty; a step ORs in the cells its view marks. Those cells are precomputed per
+(node, heading) at load, so marking B episodes is one gather plus one scatter over the
+concatenated cell lists (a CSR table).
 
 Cell (i, j) covers x in [x0 + j * cell, x0 + (j + 1) * cell) and y likewise with i; the flat
 index is ``i * cols + j``. Origins are chosen so that navigation nodes lie at cell centres.

@@ -39,17 +39,28 @@ class MapPicture:
         return np.stack([col, row], axis=-1)
 
 
-def map_image(core: EpisodeBatch, row: int, scale: int = 3) -> MapPicture:
-    """Episode ``row``'s built map over its scene's extent, ``scale`` pixels per cell."""
+def map_image(core: EpisodeBatch, row: int, scale: int = 3, margin: float | None = 1.5
+              ) -> MapPicture:
+    """Episode ``row``'s built map, ``scale`` pixels per cell, over the scene's navigation
+    nodes plus ``margin`` metres (None: the whole grid the scene needs)."""
     st = core.tables.scenes[core.scene[row]]
+    lay = st.layout
     rows, cols = st.map_shape
-    grid = core.grid[row].reshape(st.layout.rows, st.layout.cols)[:rows, :cols]
+    r0 = c0 = 0
+    if margin is not None:
+        lo = lay.cell_ij(st.scene.nodes.min(axis=0) - margin)
+        hi = lay.cell_ij(st.scene.nodes.max(axis=0) + margin)
+        r0, c0 = max(int(lo[0]), 0), max(int(lo[1]), 0)
+        rows, cols = min(int(hi[0]) + 1, rows), min(int(hi[1]) + 1, cols)
+    grid = core.grid[row].reshape(lay.rows, lay.cols)[r0:rows, c0:cols]
+    rows, cols = grid.shape
     img = np.empty((rows, cols, 3), np.uint8)
     img[:] = UNKNOWN
     img[(grid & EXPLORED) != 0] = FREE
     img[(grid & OCCUPIED) != 0] = WALL
     img = np.repeat(np.repeat(img[::-1], scale, axis=0), scale, axis=1)
-    return MapPicture(img, st.layout.origin, st.layout.cell / scale)
+    origin = (lay.origin[0] + c0 * lay.cell, lay.origin[1] + r0 * lay.cell)
+    return MapPicture(img, origin, lay.cell / scale)
 
 
 def _dot(img: np.ndarray, cr: np.ndarray, radius: int, color: np.ndarray) -> None:

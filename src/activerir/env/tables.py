@@ -159,6 +159,17 @@ class EnvTables:
     crop: np.ndarray  # (4, S, S) flat offsets of the map crop
     grid_size: int  # cells per episode grid
     coarse_size: int  # visit-count cells per episode (the largest scene's)
+    key: tuple  # table_key of the config they were built for
+
+    def check_config(self, cfg: EnvConfig) -> None:
+        """ValueError unless these tables were built for ``cfg``'s geometry."""
+        if table_key(cfg) != self.key:
+            names = ("image_size", "map_size", "map_cell", "max_depth", "obstacle_heights",
+                     "novelty_cell", "num_queries")
+            diff = [f"{n}: tables {a!r}, config {b!r}" for n, a, b in
+                    zip(names, self.key, table_key(cfg), strict=True) if a != b]
+            raise ValueError(f"the tables were built for another config ({'; '.join(diff)}); "
+                             "build them with build_env_tables(scenes, config) or pass none")
 
     @property
     def scene_ids(self) -> list[str]:
@@ -177,6 +188,12 @@ class EnvTables:
         if scene_id not in ids:
             raise ValueError(f"unknown scene id {scene_id!r}; available: {', '.join(ids)}")
         return ids.index(scene_id)
+
+
+def table_key(cfg: EnvConfig) -> tuple:
+    """The config fields the tables depend on (budgets and reward weights do not matter)."""
+    return (cfg.image_size, cfg.map_size, cfg.map_cell, cfg.max_depth,
+            tuple(cfg.obstacle_heights), cfg.novelty_cell, cfg.reward.num_queries)
 
 
 def build_env_tables(scenes: list[SceneData], cfg: EnvConfig) -> EnvTables:
@@ -222,4 +239,5 @@ def build_env_tables(scenes: list[SceneData], cfg: EnvConfig) -> EnvTables:
         rgb=np.concatenate([f[0] for f in frames]), depth=np.concatenate([f[1] for f in frames]),
         echo_logmag=np.concatenate([f[2] for f in frames]),
         crop=crop_offsets(cfg.map_size, cols), grid_size=rows * cols,
-        coarse_size=max(t.coarse_shape[0] * t.coarse_shape[1] for t in tabs))
+        coarse_size=max(t.coarse_shape[0] * t.coarse_shape[1] for t in tabs),
+        key=table_key(cfg))

@@ -64,15 +64,18 @@ class ActiveAcousticSamplingVectorEnv(VectorEnv):
                                      sample_budget=sample_budget, reward=reward,
                                      image_size=image_size, map_size=map_size,
                                      pose_noise=pose_noise)
-        self.tables = tables or build_env_tables(load_scenes(split, profile, data_root, scenes),
-                                                 self.config)
-        if acoustic_model is None:
-            acoustic_model = NearestEchoModel(spec_profile=self.tables.scenes[0].scene.spec_profile)
-        check_model(acoustic_model, self.tables)
-        self.acoustic_model = acoustic_model
+        if tables is None:
+            tables = build_env_tables(load_scenes(split, profile, data_root, scenes),
+                                      self.config)
+        tables.check_config(self.config)
+        self.tables = tables
+        model: AcousticModel = (acoustic_model if acoustic_model is not None else
+                                NearestEchoModel(self.tables.scenes[0].scene.spec_profile))
+        check_model(model, self.tables)
+        self.acoustic_model = model
         self.num_envs = num_envs
         self.core = EpisodeBatch(self.tables, self.config, num_envs,
-                                 acoustic_model if self.config.reward.needs_model else None)
+                                 model if self.config.reward.needs_model else None)
         self.single_observation_space = observation_space(self.tables, self.config)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.single_action_space = spaces.Discrete(NUM_ACTIONS)
@@ -86,6 +89,7 @@ class ActiveAcousticSamplingVectorEnv(VectorEnv):
               options: dict[str, Any] | None = None) -> tuple[dict[str, np.ndarray],
                                                               dict[str, Any]]:
         """Start every sub-environment; ``options`` (scene_id, node, heading) apply to all."""
+        seeds: list[int | None]
         if isinstance(seed, Sequence):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
@@ -97,7 +101,8 @@ class ActiveAcousticSamplingVectorEnv(VectorEnv):
         for i, s in enumerate(seeds):
             if s is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(s)
-        starts = [draw_start(rng, self.tables, self.config, options) for rng in self._rngs]
+        rngs = self._generators()
+        starts = [draw_start(rng, self.tables, self.config, options) for rng in rngs]
         self.core.reset(self._rows, starts)
         self._needs_reset[:] = False
         self._started = True
@@ -119,7 +124,8 @@ class ActiveAcousticSamplingVectorEnv(VectorEnv):
         if len(steps):
             rewards[steps] = self.core.step(steps, a[steps].astype(np.int64))
         if len(resets):
-            self.core.reset(resets, [draw_start(self._rngs[i], self.tables, cfg, None)
+            rngs = self._generators()
+            self.core.reset(resets, [draw_start(rngs[i], self.tables, cfg, None)
                                      for i in resets])
         truncated = np.zeros(self.num_envs, bool)
         truncated[steps] = self.core.t[steps] >= cfg.time_budget
@@ -133,6 +139,12 @@ class ActiveAcousticSamplingVectorEnv(VectorEnv):
         from activerir.env.render import render_frame
 
         return tuple(render_frame(self.core, i) for i in range(self.num_envs))
+
+    def _generators(self) -> list[np.random.Generator]:
+        """The sub-environments' generators (all created by the first reset)."""
+        rngs = [r for r in self._rngs if r is not None]
+        assert len(rngs) == self.num_envs, "reset() creates every generator"
+        return rngs
 
     def close_extras(self, **kwargs: Any) -> None:
         pass  # nothing to release

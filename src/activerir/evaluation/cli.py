@@ -17,16 +17,17 @@ from activerir.evaluation.renderer_eval import (
     markdown_table,
     plot_reports,
 )
+from activerir.evaluation.weights import PublishArgs, cmd_publish
 from activerir.io import write_json_atomic
 
-BUILTIN_MODELS = ("nearest", "mean", "naf-context", "naf-dense")
+BUILTIN_MODELS = ("default", "nearest", "mean", "naf-context", "naf-dense")
 
 
 @dataclass(frozen=True)
 class EvalRendererArgs:
     """activerir eval-renderer"""
 
-    model: str = "nearest"  # checkpoint path (FS-RIR .pt) or nearest, mean, naf-context, naf-dense
+    model: str = "nearest"  # .pt, default (committed FS-RIR), nearest, mean, naf-context, naf-dense
     compare: tuple[str, ...] = ()  # more models evaluated in the same run (same syntax)
     split: str = "test"  # split to evaluate on
     profile: str = "cpu"  # dataset profile
@@ -75,6 +76,15 @@ def model_factory(spec: str, data_profile_spec: str, naf_preset: str = "cpu",
             return fit_naf(c.poses[:, :2], c.poses, c.echo_mag, bounds, cfg, steps=naf_steps)
 
         return f"NAF ({'dense pool' if spec == 'naf-dense' else 'context echoes'})", naf
+    if spec == "default":
+        from activerir.evaluation.weights import default_weights
+
+        found = default_weights()
+        if found is None:
+            raise SystemExit("--model default: this checkout has no committed weights; train "
+                             "with activerir train-renderer and publish with "
+                             "activerir publish-weights")
+        spec = str(found)
     path = Path(spec)
     if not path.exists():
         raise SystemExit(f"--model {spec!r}: no such checkpoint; give a .pt file or one of "
@@ -112,4 +122,6 @@ def cmd_eval_renderer(a: EvalRendererArgs) -> int:
 COMMANDS = {
     "eval-renderer": (EvalRendererArgs, cmd_eval_renderer,
                       "evaluate acoustic models over context sizes", ()),
+    "publish-weights": (PublishArgs, cmd_publish,
+                        "package a trained FS-RIR checkpoint with its card", ()),
 }

@@ -113,7 +113,10 @@ def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSetti
                "stft_l1_median": float(np.median(l1))}
         for k in ("rt60_error_s", "drr_error_db", "c50_error_db"):
             if k in vals:
-                row[k] = float(np.nanmean(vals[k]))
+                v = np.asarray(vals[k], dtype=float)
+                ok = np.isfinite(v)  # RT60 fails on a prediction with no decay to fit
+                row[k] = float(v[ok].mean()) if ok.any() else float("nan")
+                row[k.rsplit("_", 1)[0] + "_valid"] = float(ok.mean())
         rows.append(row)
     return {
         "model": name, "scenes": [d.scene_id for d in scenes],

@@ -2,13 +2,16 @@
 
 ``python -m activerir.models.bench --preset cpu [--out results.json]`` prints a JSON dict:
 
-- ``predict_ms_60q_ctx20``: median wall time of ``FSRIR.predict`` for 60 queries from a
-  20-sample context, with ``torch.set_num_threads(threads)`` (2 by default, the target machine);
-- ``mean_echo_predict_ms`` and ``predict_ratio_vs_mean_echo``: the same call on
-  :class:`MeanEchoModel` measured in the same run, so a loaded machine shows in both;
+- ``predict_ms_60q_ctx20``: median wall time of :class:`FSRIRModel` ``.predict`` for 60
+  queries from a 20-sample context it has not seen, with ``torch.set_num_threads(threads)``
+  (2 by default, the target machine); ``predict_cpu_ms`` is its process CPU time (less
+  sensitive to a shared machine); ``..._grown_by_one``: the RL reward's case, the context
+  grew by one sample since the last call (only that sample goes through the CNNs);
+- ``matmul512_ms`` and ``predict_ratio_vs_matmul512``: a 512 x 512 matmul measured in the same
+  run, so a loaded machine shows in both; ``mean_echo_predict_ms``: the mean-echo baseline;
 - ``train_samples_per_s``: training datapoints (20 context samples, 60 queries each) per second
   with forward + backward + Adam at ``batch``;
-- ``params`` and the 1-minute load average when it started (the machine may be shared).
+- ``params`` and the 1-minute load average at start and end (the machine may be shared).
 """
 
 from __future__ import annotations
@@ -22,9 +25,9 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from activerir.acoustics.spectrogram import log_mag
 from activerir.env.acoustic_model import Context, Queries
 from activerir.io import write_json_atomic
+from activerir.models.acoustic import FSRIRModel
 from activerir.models.baselines import MeanEchoModel
 from activerir.models.fsrir import FSRIR, FSRIRConfig, prepare_images
 from activerir.models.losses import renderer_loss
@@ -48,15 +51,24 @@ def synthetic_queries(k: int, seed: int = 1) -> Queries:
                    rcv=np.column_stack([rng.uniform(0, 8, (k, 2)), rng.uniform(-np.pi, np.pi, k)]))
 
 
-def _median_ms(fn: Callable[[], object], reps: int, warmup: int = 3) -> tuple[float, float]:
+def _timed(fn: Callable[[], object], reps: int, warmup: int = 3,
+           setup: Callable[[], object] | None = None) -> dict[str, float]:
+    """Median and min wall time and median process CPU time (ms) of ``fn``; ``setup`` runs
+    before each call, untimed."""
     for _ in range(warmup):
+        if setup is not None:
+            setup()
         fn()
-    times = []
+    wall, cpu = [], []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        if setup is not None:
+            setup()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times) * 1e3), float(np.min(times) * 1e3)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return {"median": float(np.median(wall) * 1e3), "min": float(np.min(wall) * 1e3),
+            "cpu": float(np.median(cpu) * 1e3)}
 
 
 def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch: int = 8,
@@ -70,12 +82,22 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
         cfg = FSRIRConfig.preset_config(preset)
         size = image_size or cfg.image_size
         model = FSRIR(cfg)
+        adapter = FSRIRModel(model)
         ctx = synthetic_context(cfg, n_context, size, seed)
         queries = synthetic_queries(n_queries, seed + 1)
         load = os.getloadavg()[0]
-        pred_med, pred_min = _median_ms(lambda: model.predict(ctx, queries), reps)
+
+        # cold: a context the model has not seen (every sample through the CNNs)
+        cold = _timed(lambda: adapter.predict(ctx, queries), reps,
+                      setup=lambda: setattr(adapter, "_cached", None))
+        # the RL reward's case: the context grew by one sample since the last call
+        head = Context(ctx.poses[:-1], ctx.echo_mag[:-1], ctx.rgb[:-1], ctx.depth[:-1])
+        grown = _timed(lambda: adapter.predict(ctx, queries), reps,
+                       setup=lambda: adapter.predict(head, queries))
         mean_model = MeanEchoModel(cfg.spec_profile)
-        base_med, _ = _median_ms(lambda: mean_model.predict(ctx, queries), reps)
+        base = _timed(lambda: mean_model.predict(ctx, queries), reps)
+        a, b = torch.randn(512, 512), torch.randn(512, 512)
+        matmul = _timed(lambda: a @ b, reps)  # a fixed reference: shows the machine's speed
 
         # training throughput: a batch of identical-shape datapoints, full context
         ctx_t = model.context_tensors(ctx)
@@ -98,19 +120,25 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
             loss.backward()
             opt.step()
 
-        train_ms, _ = _median_ms(step, train_steps, warmup=1)
+        train = _timed(step, train_steps, warmup=1)
+        load_end = os.getloadavg()[0]
         return {
             "preset": preset,
             "threads": threads,
             "params": sum(p.numel() for p in model.parameters()),
-            "predict_ms_60q_ctx20": round(pred_med, 2),
-            "predict_ms_min": round(pred_min, 2),
-            "mean_echo_predict_ms": round(base_med, 3),
-            "predict_ratio_vs_mean_echo": round(pred_med / max(base_med, 1e-6), 1),
+            "predict_ms_60q_ctx20": round(cold["median"], 2),
+            "predict_ms_min": round(cold["min"], 2),
+            "predict_cpu_ms": round(cold["cpu"], 2),
+            "predict_ms_60q_ctx20_grown_by_one": round(grown["median"], 2),
+            "predict_grown_ms_min": round(grown["min"], 2),
+            "mean_echo_predict_ms": round(base["median"], 3),
+            "matmul512_ms": round(matmul["median"], 3),
+            "predict_ratio_vs_matmul512": round(cold["median"] / max(matmul["median"], 1e-6), 1),
             "train_batch": batch,
-            "train_step_ms": round(train_ms, 1),
-            "train_samples_per_s": round(batch / (train_ms / 1e3), 2),
-            "load_avg_1min_at_start": round(load, 2),
+            "train_step_ms": round(train["median"], 1),
+            "train_samples_per_s": round(batch / (train["median"] / 1e3), 2),
+            "load_avg_1min_start": round(load, 2),
+            "load_avg_1min_end": round(load_end, 2),
         }
     finally:
         torch.set_num_threads(old_threads)
@@ -125,7 +153,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default=None, help="also write the result to this JSON file")
     a = ap.parse_args(argv)
     res = bench_renderer(a.preset, threads=a.threads, reps=a.reps, batch=a.batch)
-    print(json.dumps(res, indent=2))
+    print(json.dumps(res, sort_keys=True))
     if a.out:
         write_json_atomic(a.out, res)
 

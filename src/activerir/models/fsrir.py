@@ -76,8 +76,11 @@ class FSRIRConfig:
     """size of the learned modality tag"""
     dec_start: tuple[int, int] = (8, 5)
     """(freq, time) grid the spectrogram decoder starts from"""
-    dec_channels: tuple[int, ...] = (32, 32, 16)
-    """decoder channels at the start grid and after each x2 transposed convolution"""
+    dec_channels: tuple[int, ...] = (32, 16, 8)
+    """decoder channels at the start grid and after each x2 transposed convolution (the
+    decoder runs once per query: it is most of the prediction time)"""
+    dec_norm: str | None = None
+    """normalisation in the spectrogram decoder (None: as ``norm``); none is the fastest on CPUs"""
     dec_out_kernel: int = 3
     """kernel of the last convolution (to 2 channels, or 2 r^2 before the sub-pixel shuffle)"""
     dec_out_upsample: int = 4
@@ -90,8 +93,9 @@ class FSRIRConfig:
         get_profile(self.spec_profile)  # raises with the known names
         if self.d_model % self.n_heads:
             raise ValueError(f"d_model {self.d_model} must be divisible by n_heads {self.n_heads}")
-        if self.norm not in NORMS:
-            raise ValueError(f"norm {self.norm!r} must be one of {NORMS}")
+        if self.norm not in NORMS or self.dec_norm not in (None, *NORMS):
+            raise ValueError(f"norm {self.norm!r} and dec_norm {self.dec_norm!r} must be one of "
+                             f"{NORMS} (dec_norm may also be None: as norm)")
         if len(self.enc_widths) != len(self.enc_blocks):
             raise ValueError(f"enc_widths {self.enc_widths} and enc_blocks {self.enc_blocks} "
                              "need one entry per stage")
@@ -155,7 +159,7 @@ class SpecDecoder(nn.Module):
         ups: list[nn.Module] = []
         for c_in, c_out in zip(cfg.dec_channels[:-1], cfg.dec_channels[1:], strict=True):
             ups += [nn.ConvTranspose2d(c_in, c_out, 4, stride=2, padding=1, bias=False),
-                    norm2d(cfg.norm, c_out), nn.ReLU(inplace=True)]
+                    norm2d(cfg.dec_norm or cfg.norm, c_out), nn.ReLU(inplace=True)]
         self.ups = nn.Sequential(*ups)
         k, r = cfg.dec_out_kernel, cfg.dec_out_upsample
         self.r = r
@@ -172,7 +176,8 @@ class SpecDecoder(nn.Module):
         h = F.relu(self.fc(tokens)).view(n, -1, *self.start)  # (N, c0, f0, t0)
         h = h.contiguous(memory_format=torch.channels_last)  # oneDNN's fast layout on CPU
         h = self.out(self.ups(h))  # (N, 2 r^2, f, t), f = f0 2^n
-        # sub-pixel shuffle (as nn.PixelShuffle: channel c r^2 + i r + j -> pixel (r f + i, r t + j))
+        # sub-pixel shuffle (as nn.PixelShuffle: channel c r^2 + i r + j -> pixel
+        # (r f + i, r t + j))
         # done by hand so only the columns that survive the crop are copied
         f, t = h.shape[-2:]
         keep_t = min(t, -(-self.n_frames // r))
@@ -246,42 +251,78 @@ class FSRIR(nn.Module):
         if not bool(ctx_mask[:, 0].all()):
             raise ValueError("every batch item needs at least one context sample, at index 0 "
                              f"(ctx_mask[:, 0] = {ctx_mask[:, 0].tolist()})")
-        valid = ctx_mask.reshape(b * c)  # (B*C,)
-        ref = ctx_pose[:, 0]  # (B, 3)
-        pose_enc = self.pose_enc(relative_pose5(ctx_pose[..., :2], ctx_pose, ref))  # (B, C, P)
+        memory, pad = self.encode_context(ctx_rgbd, ctx_echo, ctx_pose, ctx_mask)
+        return self.decode_queries(memory, pad, ctx_pose[:, 0], q_src, q_rcv)
 
-        tokens = [self._tokens(self.echo_enc, ctx_echo.reshape(b * c, *spec), valid, pose_enc,
-                               ECHO)]  # (B, C, d)
+    def encode_features(self, ctx_rgbd: torch.Tensor | None, ctx_echo: torch.Tensor
+                        ) -> dict[str, torch.Tensor]:
+        """Per-sample CNN features of real samples only: (V, ...) inputs -> {"echo": (V, feat),
+        "visual": (V, feat)}. They depend on nothing but their own sample (GroupNorm, or
+        BatchNorm in eval mode), so a caller may cache them while a context grows."""
+        cfg = self.config
+        out = {"echo": self.echo_enc(ctx_echo.contiguous(memory_format=torch.channels_last))}
         if self.visual_enc is not None:
             if ctx_rgbd is None:
                 raise ValueError("this renderer uses visual tokens: pass ctx_rgbd")
             size = cfg.image_size
-            if ctx_rgbd.shape[:3] != (b, c, 4):
-                raise ValueError(f"ctx_rgbd must be (B, C, 4, H, W), got {tuple(ctx_rgbd.shape)}")
-            imgs = ctx_rgbd.reshape(b * c, 4, *ctx_rgbd.shape[-2:])  # (B*C, 4, H, W)
-            if imgs.shape[-2:] != (size, size):
-                imgs = F.interpolate(imgs, size=(size, size), mode="area")
-            tokens.insert(0, self._tokens(self.visual_enc, imgs, valid, pose_enc, VISUAL))
+            if ctx_rgbd.shape[-2:] != (size, size):
+                ctx_rgbd = F.interpolate(ctx_rgbd, size=(size, size), mode="area")
+            out["visual"] = self.visual_enc(ctx_rgbd.contiguous(memory_format=torch.channels_last))
+        return out
+
+    def encode_context(self, ctx_rgbd: torch.Tensor | None, ctx_echo: torch.Tensor | None,
+                       ctx_pose: torch.Tensor, ctx_mask: torch.Tensor,
+                       features: dict[str, torch.Tensor] | None = None,
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The transformer encoder's memory (B, M*C, d) and its padding mask (B, M*C), True =
+        padding. ``features`` (from :meth:`encode_features` on the real samples, in mask order)
+        skips the CNNs; ctx_rgbd and ctx_echo may then be None."""
+        b, c = ctx_mask.shape
+        valid = ctx_mask.reshape(b * c)  # (B*C,)
+        if features is None:
+            spec = self.config.spec_shape
+            rgbd = None
+            if self.visual_enc is not None:
+                if ctx_rgbd is None:
+                    raise ValueError("this renderer uses visual tokens: pass ctx_rgbd")
+                if ctx_rgbd.shape[:3] != (b, c, 4):
+                    raise ValueError(f"ctx_rgbd must be (B, C, 4, H, W), got "
+                                     f"{tuple(ctx_rgbd.shape)}")
+                rgbd = ctx_rgbd.reshape(b * c, 4, *ctx_rgbd.shape[-2:])[valid]  # (V, 4, H, W)
+            # only real samples go through the CNNs (padding would cost time and, with
+            # BatchNorm, shift the batch statistics)
+            if ctx_echo is None:
+                raise ValueError("pass ctx_echo or the precomputed features")
+            features = self.encode_features(rgbd, ctx_echo.reshape(b * c, *spec)[valid])
+        ref = ctx_pose[:, 0]  # (B, 3)
+        pose_enc = self.pose_enc(relative_pose5(ctx_pose[..., :2], ctx_pose, ref))  # (B, C, P)
+        tokens = [self._tokens(features["echo"], valid, pose_enc, ECHO)]  # (B, C, d)
+        if self.visual_enc is not None:
+            tokens.insert(0, self._tokens(features["visual"], valid, pose_enc, VISUAL))
         ctx = torch.cat(tokens, dim=1)  # (B, M*C, d), M modalities
         pad = ~ctx_mask.repeat(1, len(tokens))  # (B, M*C) True = ignore
-        memory = self.encoder(ctx, src_key_padding_mask=pad)  # (B, M*C, d)
+        return self.encoder(ctx, src_key_padding_mask=pad), pad  # (B, M*C, d)
 
+    def decode_queries(self, memory: torch.Tensor, pad: torch.Tensor, ref: torch.Tensor,
+                       q_src: torch.Tensor, q_rcv: torch.Tensor) -> torch.Tensor:
+        """(B, K, 2, F, T) log magnitude for queries (B, K, 2) / (B, K, 3) against an encoded
+        context; ``ref`` (B, 3) is the first context pose."""
+        b, k = q_src.shape[:2]
         q = self.query_proj(self.pose_enc(relative_pose5(q_src, q_rcv, ref)))  # (B, K, d)
         # each query may attend to itself only: no query-query interaction
         only_self = ~torch.eye(k, dtype=torch.bool, device=q.device)  # (K, K) True = blocked
         h = self.decoder(q, memory, tgt_mask=only_self, memory_key_padding_mask=pad)  # (B, K, d)
         out = self.spec_decoder(h.reshape(b * k, -1))  # (B*K, 2, F, T)
-        return out.view(b, k, *spec)
+        return out.view(b, k, *self.config.spec_shape)
 
-    def _tokens(self, encoder: nn.Module, x: torch.Tensor, valid: torch.Tensor,
-                pose_enc: torch.Tensor, tag: int) -> torch.Tensor:
-        """Context tokens of one modality: (B*C, ...) inputs -> (B, C, d_model).
-
-        Only real samples go through the CNN (padding would otherwise cost time and, with
-        BatchNorm, shift the batch statistics)."""
+    def _tokens(self, feats: torch.Tensor, valid: torch.Tensor, pose_enc: torch.Tensor,
+                tag: int) -> torch.Tensor:
+        """Context tokens of one modality: (V, feat) features of the real samples ->
+        (B, C, d_model), zeros in the feature slot of padding."""
         b, c, _ = pose_enc.shape
-        x = x[valid].contiguous(memory_format=torch.channels_last)  # (V, ...), V real samples
-        feats = encoder(x)  # (V, feat)
+        if feats.shape[0] != int(valid.sum()):
+            raise ValueError(f"{feats.shape[0]} sample features for {int(valid.sum())} real "
+                             "context samples")
         full = feats.new_zeros(b * c, feats.shape[1])
         full[valid] = feats
         full = full.view(b, c, -1)  # (B, C, feat)
@@ -333,7 +374,7 @@ class FSRIR(nn.Module):
                 pred = self(q_src=q_src, q_rcv=q_rcv, **ctx)  # (1, K, 2, F, T)
         finally:
             self.train(was_training)
-        return torch.exp(pred[0]).cpu().numpy().astype(np.float32)
+        return torch.exp(pred[0]).cpu().numpy()  # float32 already
 
     def check_compatible(self, spec_profile: str) -> None:
         """Raise unless this renderer reads and predicts spectrogram profile ``spec_profile``."""

@@ -153,8 +153,8 @@ class NAFModel(nn.Module):
         mean = torch.zeros(n_freq, n_frames) if log_mean is None else log_mean.float()
         self.register_buffer("log_mean", mean.reshape(n_freq, n_frames))  # (F, T)
         self.register_buffer("log_std", torch.tensor(float(log_std)))
-        f_idx, t_idx = torch.meshgrid(torch.linspace(-1, 1, n_freq), torch.linspace(-1, 1, n_frames),
-                                      indexing="ij")
+        f_idx, t_idx = torch.meshgrid(torch.linspace(-1, 1, n_freq),
+                                      torch.linspace(-1, 1, n_frames), indexing="ij")
         self.register_buffer("bin_coords", torch.stack([f_idx.flatten(), t_idx.flatten()], -1),
                              persistent=False)  # (F*T, 2)
         pos_dim = 2 * cfg.grid_dim + 4 * 2 * cfg.pos_octaves + 2 * cfg.embed_dim

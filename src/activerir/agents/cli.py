@@ -1,0 +1,54 @@
+"""Agent sub-commands: ``activerir rollout``, episodes of a baseline recorded as JSON and PNG."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from activerir.agents import BASELINES
+
+
+@dataclass(frozen=True)
+class RolloutArgs:
+    """activerir rollout"""
+
+    agent: str = "random"  # random, forward, greedy, uniform, frontier, or all of them: all
+    split: str = "test"  # split whose scenes the episodes run on
+    episodes: int = 4  # episodes per agent (episode i is seeded seed + i)
+    out: str = "rollouts"  # output folder: OUT/AGENT/episode_III.json and .png, summary.*
+    profile: str = "cpu"  # dataset profile: tiny, cpu or paper
+    root: str = "data"  # dataset root
+    seed: int = 0  # seed of the first episode
+    time_budget: int = 200  # T, steps per episode
+    sample_budget: int = 20  # N, echo samples per episode
+    pictures: bool = True  # write a PNG per episode
+
+
+def cmd_rollout(a: RolloutArgs) -> int:
+    from activerir.agents.rollout import run_rollouts
+    from activerir.data.build import load_split
+    from activerir.env.config import EnvConfig
+    from activerir.env.environment import load_scenes
+    from activerir.env.tables import build_env_tables
+
+    names = list(BASELINES) if a.agent == "all" else [a.agent]
+    for name in names:
+        if name not in BASELINES:
+            raise SystemExit(f"--agent {name!r} is not a baseline; expected one of "
+                             f"{', '.join(BASELINES)} or all")
+    try:
+        scenes = load_scenes(a.split, a.profile, None, load_split(a.split, a.profile, a.root))
+    except (FileNotFoundError, ValueError, KeyError) as exc:
+        raise SystemExit(str(exc)) from None
+    config = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget)
+    tables = build_env_tables(scenes, config)  # shared by every agent's episodes
+    for name in names:
+        table = run_rollouts(name, a.split, a.episodes, a.out, profile=a.profile, scenes=scenes,
+                             seed=a.seed, pictures=a.pictures, config=config, tables=tables)
+        print(table)
+    return 0
+
+
+COMMANDS = {
+    "rollout": (RolloutArgs, cmd_rollout,
+                "run a baseline agent for episodes; one JSON and PNG per episode", ()),
+}

@@ -1,0 +1,192 @@
+"""The renderers as acoustic models: what the environment's reward and every evaluation call.
+
+Each class here implements :class:`activerir.env.acoustic_model.AcousticModel` (a
+``spec_profile`` attribute and ``predict(context, queries) -> (K, 2, F, T)`` float32 linear
+magnitudes), on the CPU and without autograd:
+
+- :class:`FSRIRModel`: a trained FS-RIR checkpoint (``FSRIRModel.load(path)``). It keeps the
+  CNN features of the last context it saw, so when a context grows by one sample (an RL
+  episode) only the new sample goes through the encoders.
+- :class:`NAFContextModel`: a NAF fitted on the context's echoes (source = receiver = the
+  sample's pose), the paper's Fig. 4 (left) comparison; it refits only when the context changes.
+- :class:`MeanEchoModel` (re-exported from :mod:`activerir.models.baselines`): the context's
+  mean echo spectrogram.
+
+Queries outside the scene can be refused: give the models the scene's floor bounds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from activerir.acoustics.spectrogram import get_profile, log_mag
+from activerir.data.scene_data import SceneData
+from activerir.env.acoustic_model import Context, Queries
+from activerir.models.baselines import MeanEchoModel
+from activerir.models.checkpoint import load_checkpoint
+from activerir.models.fsrir import FSRIR, check_profile, prepare_images
+from activerir.models.naf import NAFConfig, NAFModel, fit_naf
+
+Bounds = tuple[float, float, float, float]
+
+
+def scene_bounds(d: SceneData, margin: float = 1.0) -> Bounds:
+    """(xmin, ymin, xmax, ymax) of a scene's navigation nodes, widened by ``margin`` metres."""
+    lo, hi = d.nodes.min(axis=0) - margin, d.nodes.max(axis=0) + margin
+    return float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])
+
+
+def check_inside(queries: Queries, bounds: Bounds | None) -> None:
+    """ValueError naming the first query whose source or receiver lies outside ``bounds``."""
+    if bounds is None:
+        return
+    x0, y0, x1, y1 = bounds
+    for name, xy in (("source", queries.src[:, :2]), ("receiver", queries.rcv[:, :2])):
+        out = (xy[:, 0] < x0) | (xy[:, 0] > x1) | (xy[:, 1] < y0) | (xy[:, 1] > y1)
+        if out.any():
+            i = int(np.argmax(out))
+            raise ValueError(f"query {i}: {name} at {tuple(np.round(xy[i], 3))} is outside the "
+                             f"scene bounds (xmin, ymin, xmax, ymax) = {bounds}; query poses "
+                             "in the scene the context came from")
+
+
+def _check_profile_shape(context: Context, spec_profile: str) -> None:
+    shape = get_profile(spec_profile).shape
+    echo = context.echo_mag
+    if tuple(echo.shape[1:]) != shape:
+        raise ValueError(f"context echoes are {tuple(echo.shape[1:])} per sample; spectrogram "
+                         f"profile {spec_profile!r} expects {shape}")
+    if not np.isfinite(echo).all() or (echo < 0).any():
+        raise ValueError("context echo magnitudes must be finite and >= 0 (got NaN, inf or "
+                         "negative values)")
+
+
+class FSRIRModel:
+    """A trained FS-RIR as an acoustic model (CPU, no autograd, features cached per sample).
+
+    Args:
+        model: the renderer (put in eval mode here).
+        bounds: optional scene floor bounds; queries outside raise ValueError.
+    """
+
+    def __init__(self, model: FSRIR, bounds: Bounds | None = None) -> None:
+        self.model = model.eval()
+        self.spec_profile = model.config.spec_profile
+        self.bounds = bounds
+        # the last context's raw samples and their CNN features, for prefix reuse
+        self._cached: Context | None = None
+        self._features: dict[str, torch.Tensor] | None = None
+
+    @classmethod
+    def load(cls, path: str | Path, spec_profile: str | None = None,
+             bounds: Bounds | None = None) -> FSRIRModel:
+        """From a checkpoint; ``spec_profile`` (the data's) must match the checkpoint's."""
+        return cls(load_checkpoint(path, spec_profile=spec_profile).model, bounds)
+
+    def check_compatible(self, spec_profile: str) -> None:
+        check_profile(self.model.config, spec_profile)
+
+    def _shared_prefix(self, context: Context) -> int:
+        """How many leading samples ``context`` shares with the cached one."""
+        old = self._cached
+        if old is None:
+            return 0
+        n = min(len(old), len(context))
+        same = 0
+        for i in range(n):
+            if not (np.array_equal(old.poses[i], context.poses[i])
+                    and np.array_equal(old.echo_mag[i], context.echo_mag[i])
+                    and np.array_equal(old.rgb[i], context.rgb[i])
+                    and np.array_equal(old.depth[i], context.depth[i])):
+                break
+            same = i + 1
+        return same
+
+    def _context_features(self, context: Context) -> dict[str, torch.Tensor]:
+        """CNN features (C, feat) per modality, computing only samples not cached."""
+        cfg = self.model.config
+        keep = self._shared_prefix(context)
+        new = slice(keep, len(context))
+        feats: dict[str, torch.Tensor] = {}
+        if new.start < new.stop:
+            echo = log_mag(torch.as_tensor(np.asarray(context.echo_mag[new], np.float32)))
+            rgbd = None
+            if cfg.use_visual:
+                rgbd = prepare_images(np.asarray(context.rgb[new]), context.depth[new],
+                                      cfg.image_size, cfg.max_depth)
+            feats = self.model.encode_features(rgbd, echo)
+        if keep and self._features is not None:
+            feats = {k: torch.cat([self._features[k][:keep], *([feats[k]] if feats else [])])
+                     for k in self._features}
+        self._cached, self._features = context, feats
+        return feats
+
+    def predict(self, context: Context, queries: Queries) -> np.ndarray:
+        """(K, 2, F, T) float32 linear magnitudes, one per query."""
+        _check_profile_shape(context, self.spec_profile)
+        rgb = np.asarray(context.rgb)
+        if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[-1] != 3:
+            raise ValueError(f"context rgb must be (C, H, W, 3) uint8, got {rgb.shape} "
+                             f"{rgb.dtype}")
+        if not np.isfinite(context.depth).all():
+            raise ValueError("context depth contains NaN or inf")
+        check_inside(queries, self.bounds)
+        if len(queries) == 0:
+            return np.zeros((0, *self.model.config.spec_shape), dtype=np.float32)
+        with torch.inference_mode():
+            feats = self._context_features(context)
+            pose = torch.as_tensor(context.poses, dtype=torch.float32)[None]  # (1, C, 3)
+            mask = torch.ones(1, len(context), dtype=torch.bool)
+            memory, pad = self.model.encode_context(None, None, pose, mask, features=feats)
+            q_src = torch.as_tensor(queries.src, dtype=torch.float32)[None]  # (1, K, 2)
+            q_rcv = torch.as_tensor(queries.rcv, dtype=torch.float32)[None]  # (1, K, 3)
+            pred = self.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv)
+            return torch.exp_(pred[0]).numpy()  # (K, 2, F, T) float32
+
+
+class NAFContextModel:
+    """A NAF fitted on each context's echoes (source = receiver = the sample's pose).
+
+    Args:
+        bounds: the scene's floor bounds (the NAF's feature grid; queries outside raise).
+        config: NAF config (default: the ``cpu`` preset for ``spec_profile``).
+        steps: fitting steps (default: the config's).
+        seed: fitting seed.
+    """
+
+    def __init__(self, bounds: Bounds, config: NAFConfig | None = None,
+                 steps: int | None = None, seed: int = 0) -> None:
+        self.config = config or NAFConfig()
+        self.spec_profile = self.config.spec_profile
+        self.bounds = tuple(float(v) for v in bounds)
+        self.steps, self.seed = steps, seed
+        self._fitted: tuple[Context, NAFModel] | None = None
+
+    @classmethod
+    def for_scene(cls, d: SceneData, preset: str = "cpu", steps: int | None = None,
+                  seed: int = 0) -> NAFContextModel:
+        """For one scene: its bounds and spectrogram profile."""
+        cfg = NAFConfig.preset_config(preset, spec_profile=d.spec_profile)
+        return cls(scene_bounds(d), cfg, steps, seed)
+
+    def fit(self, context: Context) -> NAFModel:
+        """The NAF of this context (fitted once; the last context's fit is reused)."""
+        if self._fitted is not None and self._fitted[0] is context:
+            return self._fitted[1]
+        _check_profile_shape(context, self.spec_profile)
+        poses = np.asarray(context.poses, dtype=np.float32)
+        naf = fit_naf(poses[:, :2], poses, context.echo_mag, self.bounds,  # type: ignore[arg-type]
+                      self.config, steps=self.steps, seed=self.seed)
+        self._fitted = (context, naf)
+        return naf
+
+    def predict(self, context: Context, queries: Queries) -> np.ndarray:
+        """(K, 2, F, T) float32 linear magnitudes from a NAF fitted on ``context``."""
+        check_inside(queries, self.bounds)  # type: ignore[arg-type]
+        return self.fit(context).predict(context, queries)
+
+
+__all__ = ["FSRIRModel", "NAFContextModel", "MeanEchoModel", "scene_bounds", "check_inside"]
