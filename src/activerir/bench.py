@@ -20,7 +20,8 @@ class BenchArgs:
     target: str  # what to measure: sim, env or renderer
     pairs: int = 40  # sim: source/receiver pairs timed through engine and wrapper
     frames: int = 256  # sim: RGB-D frames timed
-    scenes: int = 12  # sim: default scenes timed for scene_build_s
+    scenes: int = 12  # sim: default scenes timed for scene_generate_s
+    root: str = "data"  # sim: dataset root whose stored build timings give scene_build_s
     seed: int = 0  # benchmark seed
 
 
@@ -81,14 +82,47 @@ def bench_sim(a: BenchArgs) -> dict[str, object]:
     out["noise_floor_stft_l1"] = floors
     out["noise_floor_rays"] = floor_rays
     out["noise_floor_pairs"] = a.pairs
-    out["scene_build_s"] = statistics.median(build_s)
-    out["scene_build_s_max"] = max(build_s)
-    out["scene_build_what"] = f"generate_scene + build_navgrid, {len(build_s)} train scenes"
+    out["scene_generate_s"] = statistics.median(build_s)
+    out["scene_generate_s_max"] = max(build_s)
+    out["scene_generate_what"] = f"generate_scene + build_navgrid, {len(build_s)} train scenes"
+    out.update(dataset_build_stats(a.root))
     out["targets"] = {"overhead_ratio_max": 1.10, "rgbd_fps_min": 200.0}
     out["load_average"] = {"start": list(load_start), "end": list(os.getloadavg())}
     out["bench_s"] = time.perf_counter() - t_start
     out["machine"] = machine()
     return out
+
+
+def dataset_build_stats(root: str, profile: str = "cpu") -> dict[str, object]:
+    """``scene_build_s``: the median time one default scene took to build in full (geometry,
+    RGB-D, echoes, queries, noise floor), read from the timings each dataset file stores, with
+    the dataset's size on disk. Files built on a loaded machine carry that load in their time."""
+    from activerir.io import StaleFileError, read_header
+
+    base = os.path.join(root, profile)
+    totals, size, files = [], 0, 0
+    for split in ("train", "val", "test"):
+        folder = os.path.join(base, split)
+        if not os.path.isdir(folder):
+            continue
+        for name in sorted(os.listdir(folder)):
+            if not name.endswith(".npz"):
+                continue
+            path = os.path.join(folder, name)
+            try:
+                meta = read_header(path)["meta"]
+            except (StaleFileError, KeyError):
+                continue
+            t = meta.get("timings", {})
+            totals.append(sum(float(v) for v in t.values()))
+            size += os.path.getsize(path)
+            files += 1
+    if not totals:
+        return {"scene_build_s": None, "scene_build_what": f"no {profile} dataset under {root}: "
+                f"run activerir build-data --profile {profile}"}
+    return {"scene_build_s": statistics.median(totals), "scene_build_s_max": max(totals),
+            "scene_build_what": f"full per-scene build, {files} {profile} dataset files",
+            "dataset_files": files, "dataset_bytes": size}
 
 
 def cmd_bench(a: BenchArgs) -> int:

@@ -224,15 +224,33 @@ def _check_points(points: np.ndarray, lo: np.ndarray, hi: np.ndarray, what: str,
                          f"{hi.tolist()}); pass points inside the scene")
 
 
+def _power_of_two_chunks(n: int, max_size: int) -> list[int]:
+    """Chunk sizes summing to ``n``: ``max_size`` (a power of two) while it fits, then the
+    binary digits of the rest, largest first (11 -> 8, 2, 1)."""
+    sizes = [max_size] * (n // max_size)
+    rest = n % max_size
+    bit = max_size
+    while rest:
+        bit //= 2
+        if rest >= bit:
+            sizes.append(bit)
+            rest -= bit
+    return sizes
+
+
 def _grouped(keys: np.ndarray, max_size: int) -> list[np.ndarray]:
-    """Indices of rows sharing a key, in chunks of at most ``max_size``."""
+    """Indices of rows sharing a key, in chunks whose sizes are powers of two up to
+    ``max_size``, so that few listener counts (engine contexts) are needed."""
     _, inverse = np.unique(keys, axis=0, return_inverse=True)
     inverse = inverse.reshape(-1)
     order = np.argsort(inverse, kind="stable")
     bounds = np.flatnonzero(np.diff(inverse[order])) + 1
     groups = []
     for g in np.split(order, bounds):
-        groups += [g[i:i + max_size] for i in range(0, len(g), max_size)]
+        start = 0
+        for size in _power_of_two_chunks(len(g), max_size):
+            groups.append(g[start:start + size])
+            start += size
     return groups
 
 
@@ -315,8 +333,8 @@ class AcousticSimulator:
         self._out = _EngineOutput()
         self._efficiency = float("nan")
         self._recent_efficiency: deque[float] = deque(maxlen=EFFICIENCY_WINDOW)
-        self._n_listeners = 0
-        self._ctx: Any = None  # the engine context (rlr_audio_propagation.Context)
+        self._contexts: dict[int, Any] = {}  # listener count -> rlr_audio_propagation.Context
+        self._closed = False
         bounds = scene.bounds
         self._lo, self._hi = bounds[0], bounds[1]
         if not (self._lo[2] < self.config.ear_height < self._hi[2]):
@@ -332,7 +350,7 @@ class AcousticSimulator:
         validate_material_database(db, categories)
 
         self._db, self._used, self._categories = db, used, categories
-        self._open_context(1)  # loads the HRTF now: a bad SOFA file fails here
+        self._context(1)  # loads the HRTF now: a bad SOFA file fails here
 
     # ------------------------------------------------------------------ public API
     @property
@@ -392,8 +410,9 @@ class AcousticSimulator:
         return self._run(at, at, poses[:, 2], _grouped(at, MAX_LISTENERS_PER_CALL), progress)
 
     def close(self) -> None:
-        """Release the engine context (also done when the simulator is garbage-collected)."""
-        self._ctx = None
+        """Release the engine contexts (also done when the simulator is garbage-collected)."""
+        self._contexts.clear()
+        self._closed = True
         self._out.close()
 
     def __enter__(self) -> AcousticSimulator:
@@ -405,7 +424,7 @@ class AcousticSimulator:
     # ------------------------------------------------------------------ engine calls
     def _run(self, src: np.ndarray, ears: np.ndarray, theta: np.ndarray,
              groups: list[np.ndarray], progress: Progress | None) -> np.ndarray:
-        if self._ctx is None:
+        if self._closed:
             raise EngineError(f"the simulator of scene {self.scene.name} was closed")
         out = np.zeros((len(src), 2, self.config.length), dtype=np.float32)
         if len(src) == 0:
@@ -427,27 +446,28 @@ class AcousticSimulator:
                           f"reverberation will be too weak", RuntimeWarning, stacklevel=3)
         return out
 
-    def _open_context(self, listeners: int) -> None:
-        """A fresh engine context holding the mesh, one source and ``listeners`` listeners.
+    def _context(self, listeners: int) -> Any:
+        """The engine context with exactly ``listeners`` binaural listeners, made on first use.
 
         Changing the listener count of a context that has simulated corrupts the engine's
         memory (seen: a segfault or a bare SystemError reading the IR after going from 1 to 10
-        listeners), so a new count gets a new context; creating one takes a few milliseconds.
+        listeners), so each count has its own context, kept for the simulator's life. Keeping
+        them matters too: the engine's random state lives in the context, and a fresh context
+        renders the same noise again, so two renders of the same pairs would agree exactly.
+        Counts are powers of two (see :func:`_power_of_two_chunks`), so there are a few.
         """
-        self._ctx = None
-        self._n_listeners = 0
+        if listeners in self._contexts:
+            return self._contexts[listeners]
         scene, used, categories, db = self.scene, self._used, self._categories, self._db
-        self._ctx = _engine_call(self._out, "creating its context", self._rlr.Context,
-                                 self.config.engine_config())
+        ctx = _engine_call(self._out, "creating its context", self._rlr.Context,
+                           self.config.engine_config())
         where = f"for scene {scene.name}"
         # The engine reads the file when it is set, so the temporary copy can go right away.
         with tempfile.TemporaryDirectory(prefix="activerir-materials-") as tmp:
             path = Path(tmp) / "materials.json"
             path.write_text(json.dumps(db))
             _engine_call(self._out, f"loading the material database {where}",
-                         self._ctx.set_material_database_json, str(path))
-
-        ctx = self._ctx
+                         ctx.set_material_database_json, str(path))
         _engine_call(self._out, f"adding the mesh object {where}", ctx.add_object)
         _engine_call(self._out, f"loading the mesh vertices {where}", ctx.add_mesh_vertices,
                      scene.vertices.astype(np.float32).ravel().tolist())
@@ -460,34 +480,21 @@ class AcousticSimulator:
                          fail_if="was not found")
         _engine_call(self._out, f"finalizing the mesh {where}", ctx.finalize_object_mesh, 0)
         _engine_call(self._out, f"adding the source {where}", ctx.add_source)
-        self._set_listener_count(listeners)
-
-    def _set_listener_count(self, m: int) -> None:
-        """Make ``m`` binaural listeners; kept while the number stays the same (re-adding
-        them reloads the HRTF)."""
-        if self._n_listeners == m:
-            return
-        if self._n_listeners:
-            self._open_context(m)
-            return
-        ctx, cfg = self._ctx, self.config
-        ctx.clear_listeners()
-        self._n_listeners = 0
+        cfg = self.config
         layout = self._rlr.ChannelLayout(self._rlr.ChannelLayoutType.Binaural, 2)
-        for i in range(m):
+        for i in range(listeners):
             ctx.add_listener(layout)
             ctx.set_listener_radius(i, cfg.listener_radius)
             if cfg.hrtf_sofa is not None:
-                _engine_call(self._out, f"loading the HRTF {cfg.hrtf_sofa} for scene "
-                             f"{self.scene.name}", ctx.set_listener_hrtf, i, cfg.hrtf_sofa,
-                             fail_if="Error")
-        self._n_listeners = m
+                _engine_call(self._out, f"loading the HRTF {cfg.hrtf_sofa} {where}",
+                             ctx.set_listener_hrtf, i, cfg.hrtf_sofa, fail_if="Error")
+        self._contexts[listeners] = ctx
+        return ctx
 
     def _simulate(self, source: np.ndarray, ears: np.ndarray, quats: np.ndarray) -> np.ndarray:
         """One engine call: one source, len(ears) binaural listeners -> (M, 2, length)."""
         m = len(ears)
-        self._set_listener_count(m)  # may open a new context: read self._ctx after it
-        ctx, cfg, out = self._ctx, self.config, self._out
+        ctx, cfg, out = self._context(m), self.config, self._out
         where = f"for scene {self.scene.name}"
         for i in range(m):
             ctx.set_listener_position(i, ears[i].tolist())

@@ -5,6 +5,7 @@ Every renderer implements :class:`activerir.env.acoustic_model.AcousticModel`:
 ``predict(context, queries) -> (K, 2, F, T)`` linear magnitudes.
 """
 
+from activerir.models.acoustic import FSRIRModel, NAFContextModel, scene_bounds
 from activerir.models.baselines import MeanEchoModel
 from activerir.models.checkpoint import (
     Checkpoint,
@@ -20,5 +21,6 @@ from activerir.models.naf import NAFConfig, NAFModel, fit_naf
 __all__ = [
     "FSRIR", "FSRIRConfig", "prepare_images", "LossTerms", "renderer_loss", "energy_decay_loss",
     "NAFConfig", "NAFModel", "fit_naf", "MeanEchoModel", "Checkpoint", "save_checkpoint",
-    "load_checkpoint", "resume", "check_compatible",
+    "load_checkpoint", "resume", "check_compatible", "FSRIRModel", "NAFContextModel",
+    "scene_bounds",
 ]

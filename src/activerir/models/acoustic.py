@@ -48,7 +48,8 @@ def check_inside(queries: Queries, bounds: Bounds | None) -> None:
         out = (xy[:, 0] < x0) | (xy[:, 0] > x1) | (xy[:, 1] < y0) | (xy[:, 1] > y1)
         if out.any():
             i = int(np.argmax(out))
-            raise ValueError(f"query {i}: {name} at {tuple(np.round(xy[i], 3))} is outside the "
+            at = ", ".join(f"{float(v):.3g}" for v in xy[i])
+            raise ValueError(f"query {i}: {name} at ({at}) is outside the "
                              f"scene bounds (xmin, ymin, xmax, ymax) = {bounds}; query poses "
                              "in the scene the context came from")
 
@@ -82,9 +83,10 @@ class FSRIRModel:
 
     @classmethod
     def load(cls, path: str | Path, spec_profile: str | None = None,
-             bounds: Bounds | None = None) -> FSRIRModel:
-        """From a checkpoint; ``spec_profile`` (the data's) must match the checkpoint's."""
-        return cls(load_checkpoint(path, spec_profile=spec_profile).model, bounds)
+             preset: str | None = None, bounds: Bounds | None = None) -> FSRIRModel:
+        """From a checkpoint; ``spec_profile`` (the data's) and ``preset``, when given, must
+        match the checkpoint's (ValueError naming both)."""
+        return cls(load_checkpoint(path, spec_profile=spec_profile, preset=preset).model, bounds)
 
     def check_compatible(self, spec_profile: str) -> None:
         check_profile(self.model.config, spec_profile)

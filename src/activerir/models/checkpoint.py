@@ -113,18 +113,30 @@ def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     return raw
 
 
+def check_preset(config: FSRIRConfig, preset: str, path: str | Path = "") -> None:
+    """ValueError naming both presets when a checkpoint's preset is not the expected one."""
+    if config.preset != preset:
+        where = f"{path}: " if path else ""
+        raise ValueError(f"{where}checkpoint has FS-RIR preset {config.preset!r}, expected "
+                         f"{preset!r}: pass a checkpoint trained with --preset {preset} or "
+                         f"ask for preset {config.preset!r}")
+
+
 def load_checkpoint(path: str | Path, *, spec_profile: str | None = None,
-                    restore_rng: bool = False,
+                    preset: str | None = None, restore_rng: bool = False,
                     map_location: str | torch.device = "cpu") -> Checkpoint:
     """Load an FS-RIR checkpoint.
 
     Args:
         spec_profile: the data's spectrogram profile; a different one in the checkpoint raises
             ValueError naming both.
+        preset: the expected FS-RIR preset; a different one raises ValueError naming both.
         restore_rng: also restore the torch / numpy / Python RNG states (to resume training).
     """
     raw = read_checkpoint(path, map_location)
     cfg = config_from_dict(raw["config"])
+    if preset is not None:
+        check_preset(cfg, preset, path)
     if spec_profile is not None:
         check_profile(cfg, spec_profile)
     model = FSRIR(cfg)
@@ -138,11 +150,11 @@ def load_checkpoint(path: str | Path, *, spec_profile: str | None = None,
 
 
 def resume(path: str | Path, make_optimizer: Any, *, spec_profile: str | None = None,
-           map_location: str | torch.device = "cpu",
+           preset: str | None = None, map_location: str | torch.device = "cpu",
            ) -> tuple[FSRIR, torch.optim.Optimizer, Checkpoint]:
     """Model, optimizer (``make_optimizer(params)``, state restored) and checkpoint, with RNG
     states restored: training continues as if it had not stopped."""
-    ckpt = load_checkpoint(path, spec_profile=spec_profile, restore_rng=True,
+    ckpt = load_checkpoint(path, spec_profile=spec_profile, preset=preset, restore_rng=True,
                            map_location=map_location)
     model = ckpt.model
     model.train()
@@ -153,8 +165,11 @@ def resume(path: str | Path, make_optimizer: Any, *, spec_profile: str | None = 
     return model, opt, ckpt
 
 
-def check_compatible(path: str | Path, spec_profile: str) -> None:
+def check_compatible(path: str | Path, spec_profile: str, preset: str | None = None) -> None:
     """ValueError naming both profiles if the checkpoint at ``path`` was trained on another
-    spectrogram profile than ``spec_profile`` (the data's)."""
-    raw = read_checkpoint(path)
-    check_profile(config_from_dict(raw["config"]), spec_profile)
+    spectrogram profile than ``spec_profile`` (the data's), or both presets if ``preset`` is
+    given and differs from the checkpoint's."""
+    cfg = config_from_dict(read_checkpoint(path)["config"])
+    if preset is not None:
+        check_preset(cfg, preset, path)
+    check_profile(cfg, spec_profile)

@@ -89,7 +89,7 @@ class NAFConfig:
             "paper": dict(spec_profile="paper", pos_octaves=10, bin_octaves=10, width=512,
                           layers=8, rirs_per_step=20, bins_per_rir=2000, steps=20_000),
             "tiny": dict(width=64, layers=2, rirs_per_step=8, bins_per_rir=256, steps=300,
-                         lr=2e-3, lr_final=2e-4),
+                         lr=5e-3, lr_final=5e-4),
         }
         if name not in presets:
             raise ValueError(f"unknown NAF preset {name!r}; known: {', '.join(presets)}")
