@@ -64,6 +64,23 @@ def test_fsrir_feature_cache_gives_the_uncached_predictions(scene, checkpoint) -
     assert np.allclose(fs.predict(shorter, q), model.predict(shorter, q), rtol=1e-4, atol=1e-9)
 
 
+def test_fsrir_cache_survives_buffers_refilled_in_place(scene, checkpoint) -> None:
+    """A caller (an environment) may keep its samples in preallocated buffers and refill them
+    for the next episode: contexts that are views of the same memory must not hit a stale
+    cache."""
+    d, _ = scene
+    path, model = checkpoint
+    fs = FSRIRModel.load(path)
+    q = Queries(d.eval_src[:4], d.eval_rcv[:4])
+    full = _context(scene, [5, 30, 12])
+    buf = Context(full.poses.copy(), full.echo_mag.copy(), full.rgb.copy(), full.depth.copy())
+    fs.predict(buf, q)
+    other = _context(scene, [40, 2, 66])
+    for name in ("poses", "echo_mag", "rgb", "depth"):
+        getattr(buf, name)[:] = getattr(other, name)  # same arrays, new episode's samples
+    assert np.allclose(fs.predict(buf, q), model.predict(other, q), rtol=1e-4, atol=1e-9)
+
+
 def test_fsrir_bad_input(scene, checkpoint) -> None:
     d, _ = scene
     path, _ = checkpoint

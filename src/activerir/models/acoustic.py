@@ -77,8 +77,9 @@ class FSRIRModel:
         self.model = model.eval()
         self.spec_profile = model.config.spec_profile
         self.bounds = bounds
-        # the last context's raw samples and their CNN features, for prefix reuse
-        self._cached: Context | None = None
+        # copies of the last context's samples (copies: a caller may refill its buffers in
+        # place) and their CNN features, for prefix reuse
+        self._samples: list[tuple[np.ndarray, ...]] = []
         self._features: dict[str, torch.Tensor] | None = None
 
     @classmethod
@@ -91,21 +92,23 @@ class FSRIRModel:
     def check_compatible(self, spec_profile: str) -> None:
         check_profile(self.model.config, spec_profile)
 
+    @staticmethod
+    def _sample(context: Context, i: int) -> tuple[np.ndarray, ...]:
+        return (context.poses[i], context.echo_mag[i], context.rgb[i], context.depth[i])
+
     def _shared_prefix(self, context: Context) -> int:
-        """How many leading samples ``context`` shares with the cached one."""
-        old = self._cached
-        if old is None:
-            return 0
-        n = min(len(old), len(context))
+        """How many leading samples ``context`` shares with the cached ones."""
         same = 0
-        for i in range(n):
-            if not (np.array_equal(old.poses[i], context.poses[i])
-                    and np.array_equal(old.echo_mag[i], context.echo_mag[i])
-                    and np.array_equal(old.rgb[i], context.rgb[i])
-                    and np.array_equal(old.depth[i], context.depth[i])):
+        for i, old in enumerate(self._samples[: len(context)]):
+            if not all(np.array_equal(a, b) for a, b in zip(old, self._sample(context, i),
+                                                            strict=True)):
                 break
             same = i + 1
         return same
+
+    def clear_cache(self) -> None:
+        """Forget the cached context features (the next call encodes every sample)."""
+        self._samples, self._features = [], None
 
     def _context_features(self, context: Context) -> dict[str, torch.Tensor]:
         """CNN features (C, feat) per modality, computing only samples not cached."""
@@ -123,7 +126,10 @@ class FSRIRModel:
         if keep and self._features is not None:
             feats = {k: torch.cat([self._features[k][:keep], *([feats[k]] if feats else [])])
                      for k in self._features}
-        self._cached, self._features = context, feats
+        self._samples = self._samples[:keep] + [
+            tuple(np.array(a, copy=True) for a in self._sample(context, i))
+            for i in range(keep, len(context))]
+        self._features = feats
         return feats
 
     def predict(self, context: Context, queries: Queries) -> np.ndarray:

@@ -89,7 +89,7 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
 
         # cold: a context the model has not seen (every sample through the CNNs)
         cold = _timed(lambda: adapter.predict(ctx, queries), reps,
-                      setup=lambda: setattr(adapter, "_cached", None))
+                      setup=adapter.clear_cache)
         # the RL reward's case: the context grew by one sample since the last call
         head = Context(ctx.poses[:-1], ctx.echo_mag[:-1], ctx.rgb[:-1], ctx.depth[:-1])
         grown = _timed(lambda: adapter.predict(ctx, queries), reps,
