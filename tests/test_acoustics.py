@@ -218,7 +218,7 @@ def test_echo_hears_the_near_wall_on_the_side_it_is(room: AcousticSimulator) -> 
     assert abs(level[0, 0] - level[0, 1]) < 2.0  # wall behind: both ears alike
 
 
-def test_pairs_sharing_a_source_are_one_call_and_keep_their_order(
+def test_pairs_sharing_a_source_share_calls_and_keep_their_order(
         room: AcousticSimulator) -> None:
     src = np.array([[4.0, 3.0], [6.0, 2.0], [4.0, 3.0], [4.0, 3.0]])
     rcv = np.array([[4.0, 1.0, 0.0],  # source on its left
@@ -227,7 +227,8 @@ def test_pairs_sharing_a_source_are_one_call_and_keep_their_order(
                     [2.0, 3.0, 0.0]])  # straight ahead
     calls: list[tuple[int, int]] = []
     w = room.render(src, rcv, progress=lambda done, total: calls.append((done, total)))
-    assert len(calls) == 2 and calls[-1] == (4, 4)
+    # the three pairs of source (4, 3) take calls of 2 and 1 listeners (powers of two)
+    assert [c[0] for c in calls] == [2, 3, 4] and calls[-1] == (4, 4)
     e = np.array([direct_energy_db(x.astype(np.float64)) for x in w])
     assert e[0, 0] - e[0, 1] > 4.0
     assert e[2, 1] - e[2, 0] > 4.0
@@ -394,3 +395,23 @@ def test_bench_engine_reports_both_timings() -> None:
         result["wrapper_ms_per_rir"] / result["engine_ms_per_rir"])
     assert result["n_pairs"] == 3 and result["threads"] == os.cpu_count()
     assert result["overhead_ratio_median"] > 0
+
+
+def test_regression_second_render_is_an_independent_monte_carlo_draw() -> None:
+    """Opening a fresh engine context per listener count (the fix for the engine crashing when
+    the count changed in place) made every render start from the same random state: the
+    dataset's second render of its evaluation queries equalled the first and its stored noise
+    floor was 0. Contexts now live as long as the simulator, one per listener count."""
+    scene = shoebox((6, 5, 3), **SOFT)
+    sim = AcousticSimulator(scene, EngineConfig(indirect_rays=200, length=4000))
+    src = np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [4.0, 3.0]])
+    rcv = np.array([[3.0, 2.0, 0.0], [5.0, 4.0, 1.0], [2.0, 4.0, 2.0], [1.5, 1.5, 0.0]])
+    first, second = sim.render(src, rcv), sim.render(src, rcv)
+    assert np.abs(first - second).max() > 0
+    # ... of the same responses: the ears' energies agree within 1.5 dB on average (single
+    # pairs can differ by 3 dB at 200 rays)
+    energy = [10 * np.log10((w.astype(np.float64) ** 2).sum(-1)) for w in (first, second)]
+    assert np.abs(energy[0] - energy[1]).mean() < 1.5
+    # a listener count seen before reuses its context (no growth per call)
+    sim.render(src[:1], rcv[:1])
+    assert sorted(sim._contexts) == [1, 2]

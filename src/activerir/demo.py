@@ -35,6 +35,7 @@ def run_demo(out: str | Path, root: str | Path) -> dict[str, object]:
                                             out / "rir.wav", profile="tiny"))
     summary["source"], summary["receiver"] = src.tolist(), [*rcv.tolist(), 90.0]
     summary["renderers"] = _renderers(test, out)
+    summary["rollouts"] = _rollouts(test, out)
     write_json_atomic(out / "summary.json", summary)
     print(json.dumps(summary, indent=2))
     return summary
@@ -45,7 +46,7 @@ def _renderers(test: list, out: Path) -> dict[str, object]:
     the tiny test scene, over context sizes: a table in the summary and a plot."""
     from activerir.evaluation.cli import model_factory
     from activerir.evaluation.renderer_eval import EvalSettings, evaluate, plot_reports
-    from activerir.evaluation.weights import default_weights
+    from activerir.models.pretrained import default_weights
 
     specs = ["nearest", "mean"]
     weights = default_weights()
@@ -61,3 +62,24 @@ def _renderers(test: list, out: Path) -> dict[str, object]:
     return {"stft_l1_1e-3": table, "weights": str(weights) if weights else None,
             "noise_floor_1e-3": round(float(reports[0]["noise_floor_stft_l1"]) * 1e3, 3),
             "plot": str(plot_reports(reports, out / "renderers.png"))}
+
+
+def _rollouts(test: list, out: Path) -> dict[str, object]:
+    """One short episode of each baseline agent on the tiny test scene, scored by the committed
+    FS-RIR when present (else the nearest-echo model): a JSON and a PNG per episode."""
+    from activerir.agents import BASELINES
+    from activerir.agents.cli import acoustic_model
+    from activerir.agents.rollout import run_rollouts
+    from activerir.env.config import EnvConfig
+    from activerir.models.pretrained import default_weights
+
+    spec = "default" if default_weights() is not None else "nearest"
+    model = acoustic_model(spec, test[0].spec_profile)
+    config = EnvConfig(time_budget=60, sample_budget=10)
+    tables = {}
+    for name in BASELINES:
+        tables[name] = run_rollouts(name, "test", 1, out / "rollouts", scenes=test,
+                                    config=config, model=model, seed=0)
+    print("\n\n".join(tables.values()))
+    return {"acoustic_model": spec, "folder": str(out / "rollouts"),
+            "agents": list(BASELINES)}

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
 from activerir.agents import BASELINES
+from activerir.env.acoustic_model import AcousticModel
 
 
 @dataclass(frozen=True)
@@ -21,6 +23,30 @@ class RolloutArgs:
     time_budget: int = 200  # T, steps per episode
     sample_budget: int = 20  # N, echo samples per episode
     pictures: bool = True  # write a PNG per episode
+    model: str = "nearest"  # reward/final-error model: nearest, default (committed FS-RIR), .pt
+
+
+def acoustic_model(spec: str, spec_profile: str) -> AcousticModel | None:
+    """The acoustic model named on the command line (None: the environment's default)."""
+    if spec == "nearest":
+        return None
+    path = Path(spec)
+    if spec == "default":
+        from activerir.models.pretrained import default_weights
+
+        found = default_weights()
+        if found is None:
+            raise SystemExit("--model default: this checkout has no committed FS-RIR weights")
+        path = found
+    if not path.exists():
+        raise SystemExit(f"--model {spec!r}: no such checkpoint; expected nearest, default or "
+                         "a .pt file from activerir train-renderer")
+    import torch
+
+    from activerir.models.acoustic import FSRIRModel
+
+    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+    return FSRIRModel.load(path, spec_profile=spec_profile)
 
 
 def cmd_rollout(a: RolloutArgs) -> int:
@@ -39,11 +65,13 @@ def cmd_rollout(a: RolloutArgs) -> int:
         scenes = load_scenes(a.split, a.profile, None, load_split(a.split, a.profile, a.root))
     except (FileNotFoundError, ValueError, KeyError) as exc:
         raise SystemExit(str(exc)) from None
+    model = acoustic_model(a.model, scenes[0].spec_profile)
     config = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget)
     tables = build_env_tables(scenes, config)  # shared by every agent's episodes
     for name in names:
         table = run_rollouts(name, a.split, a.episodes, a.out, profile=a.profile, scenes=scenes,
-                             seed=a.seed, pictures=a.pictures, config=config, tables=tables)
+                             seed=a.seed, pictures=a.pictures, config=config, tables=tables,
+                             model=model)
         print(table)
     return 0
 

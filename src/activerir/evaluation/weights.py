@@ -14,9 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from activerir.io import atomic_path, write_json_atomic
+from activerir.models.pretrained import DEFAULT_WEIGHTS, default_weights
 
-ASSETS = Path(__file__).resolve().parents[1] / "assets" / "weights"
-DEFAULT_WEIGHTS = ASSETS / "fsrir-cpu.pt"
 MAX_BYTES = 30 * 2**20
 
 
@@ -28,11 +27,6 @@ class PublishArgs:
     eval_json: str = "results/renderer_test.json"  # eval-renderer --json report of it
     out: str = str(DEFAULT_WEIGHTS)  # where the published weights go (a card goes beside)
     context: int = 20  # the context size whose scores the card headlines
-
-
-def default_weights() -> Path | None:
-    """The committed cpu-preset FS-RIR, or None if this checkout has none."""
-    return DEFAULT_WEIGHTS if DEFAULT_WEIGHTS.exists() else None
 
 
 def _row(report: dict, size: int) -> dict:
@@ -104,6 +98,9 @@ def publish(a: PublishArgs) -> dict[str, object]:
     with atomic_path(out.with_suffix(".card.md"), suffix=".md") as tmp:
         Path(tmp).write_text("\n".join(lines) + "\n")
     return card
+
+
+__all__ = ["DEFAULT_WEIGHTS", "PublishArgs", "cmd_publish", "default_weights", "publish"]
 
 
 def cmd_publish(a: PublishArgs) -> int:

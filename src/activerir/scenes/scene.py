@@ -85,7 +85,8 @@ class Scene:
         self.face_material = np.ascontiguousarray(self.face_material, dtype=np.int16)
         n = len(self.faces)
         if self.vertices.ndim != 2 or self.vertices.shape[1] != 3:
-            raise ValueError(f"scene {self.name}: vertices must be (V, 3), got {self.vertices.shape}")
+            raise ValueError(f"scene {self.name}: vertices must be (V, 3), got "
+                             f"{self.vertices.shape}")
         if self.faces.ndim != 2 or self.faces.shape[1] != 3:
             raise ValueError(f"scene {self.name}: faces must be (F, 3), got {self.faces.shape}")
         if len(self.face_label) != n or len(self.face_material) != n:
@@ -381,7 +382,8 @@ MP3D_LABEL_MAP: dict[str, str] = {
 }
 
 
-def box_faces(lo: np.ndarray, hi: np.ndarray, inward: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def box_faces(lo: np.ndarray, hi: np.ndarray, inward: bool = False
+              ) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (8, 3) and triangles (12, 3) of an axis-aligned box, normals outward
     (or inward, for a room shell seen from inside)."""
     x0, y0, z0 = lo

@@ -1,0 +1,14 @@
+"""Where the committed demo weights live (written by ``activerir publish-weights``)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+ASSETS = Path(__file__).resolve().parents[1] / "assets" / "weights"
+#: the cpu-preset FS-RIR trained on the default dataset, with its card beside it
+DEFAULT_WEIGHTS = ASSETS / "fsrir-cpu.pt"
+
+
+def default_weights() -> Path | None:
+    """The committed cpu-preset FS-RIR, or None if this checkout has none."""
+    return DEFAULT_WEIGHTS if DEFAULT_WEIGHTS.exists() else None
