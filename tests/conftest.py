@@ -10,6 +10,12 @@ import os
 from pathlib import Path
 
 import pytest
+import torch
+
+# One intra-op thread: on a 2-core machine that is also building data, torch's spinning worker
+# threads made single NAF fits take minutes instead of seconds.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
 
 ROOT = Path(__file__).resolve().parents[1]
 TEST_DATA = Path(os.environ.get("ACTIVERIR_TEST_DATA", ROOT / ".cache" / "test-data"))
