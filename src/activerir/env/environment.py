@@ -144,6 +144,22 @@ def check_action(action: Any) -> int:
     return int(a)
 
 
+def build_core(config: EnvConfig, num_envs: int, split: str, profile: str | None,
+               data_root: str | Path | None, scenes: Sequence[SceneData] | None,
+               tables: EnvTables | None, acoustic_model: AcousticModel | None
+               ) -> tuple[EnvTables, AcousticModel, EpisodeBatch]:
+    """The tables (loaded or given, checked against ``config``), the acoustic model (default:
+    nearest echo) and the episode batch behind a single or a vector environment."""
+    if tables is None:
+        tables = build_env_tables(load_scenes(split, profile, data_root, scenes), config)
+    tables.check_config(config)
+    model: AcousticModel = (acoustic_model if acoustic_model is not None else
+                            NearestEchoModel(tables.scenes[0].scene.spec_profile))
+    check_model(model, tables)
+    core = EpisodeBatch(tables, config, num_envs, model if config.reward.needs_model else None)
+    return tables, model, core
+
+
 class ActiveAcousticSamplingEnv(gym.Env):
     """The active acoustic sampling task on one episode at a time.
 
@@ -182,17 +198,8 @@ class ActiveAcousticSamplingEnv(gym.Env):
                                      image_size=image_size, map_size=map_size,
                                      pose_noise=pose_noise)
         self.split = split
-        if tables is None:
-            tables = build_env_tables(load_scenes(split, profile, data_root, scenes),
-                                      self.config)
-        tables.check_config(self.config)
-        self.tables = tables
-        model: AcousticModel = (acoustic_model if acoustic_model is not None else
-                                NearestEchoModel(self.tables.scenes[0].scene.spec_profile))
-        check_model(model, self.tables)
-        self.acoustic_model = model
-        self.core = EpisodeBatch(self.tables, self.config, 1,
-                                 model if self.config.reward.needs_model else None)
+        self.tables, self.acoustic_model, self.core = build_core(
+            self.config, 1, split, profile, data_root, scenes, tables, acoustic_model)
         self.observation_space = observation_space(self.tables, self.config)
         self.action_space = spaces.Discrete(NUM_ACTIONS)
         self._row = np.zeros(1, np.int64)

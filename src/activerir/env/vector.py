@@ -28,15 +28,13 @@ from gymnasium.vector.utils import batch_space
 from activerir.data.scene_data import SceneData
 from activerir.env.acoustic_model import AcousticModel
 from activerir.env.config import NUM_ACTIONS, EnvConfig, PoseNoise, RewardConfig
-from activerir.env.core import EpisodeBatch, draw_start
+from activerir.env.core import draw_start
 from activerir.env.environment import (
-    check_model,
-    load_scenes,
+    build_core,
     observation_space,
     resolve_config,
 )
-from activerir.env.models import NearestEchoModel
-from activerir.env.tables import EnvTables, build_env_tables
+from activerir.env.tables import EnvTables
 
 
 class ActiveAcousticSamplingVectorEnv(VectorEnv):
@@ -64,18 +62,9 @@ class ActiveAcousticSamplingVectorEnv(VectorEnv):
                                      sample_budget=sample_budget, reward=reward,
                                      image_size=image_size, map_size=map_size,
                                      pose_noise=pose_noise)
-        if tables is None:
-            tables = build_env_tables(load_scenes(split, profile, data_root, scenes),
-                                      self.config)
-        tables.check_config(self.config)
-        self.tables = tables
-        model: AcousticModel = (acoustic_model if acoustic_model is not None else
-                                NearestEchoModel(self.tables.scenes[0].scene.spec_profile))
-        check_model(model, self.tables)
-        self.acoustic_model = model
+        self.tables, self.acoustic_model, self.core = build_core(
+            self.config, num_envs, split, profile, data_root, scenes, tables, acoustic_model)
         self.num_envs = num_envs
-        self.core = EpisodeBatch(self.tables, self.config, num_envs,
-                                 model if self.config.reward.needs_model else None)
         self.single_observation_space = observation_space(self.tables, self.config)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
         self.single_action_space = spaces.Discrete(NUM_ACTIONS)

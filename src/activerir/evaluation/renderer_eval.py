@@ -137,8 +137,11 @@ def markdown_table(reports: list[dict[str, object]]) -> str:
             def f(k: str, scale: float = 1.0, nd: int = 3, r: dict = r) -> str:
                 return f"{r[k] * scale:.{nd}f}" if k in r else "-"
 
+            rt60 = f("rt60_error_s")
+            if r.get("rt60_error_valid", 1.0) < 0.995:  # RT60 fits that failed are left out
+                rt60 += f" ({r['rt60_error_valid']:.0%} fit)"
             lines.append(f"| {rep['model']} | {r['context_size']} | {f('stft_l1_mean', 1e3, 2)} "
-                         f"| {f('stft_l1_median', 1e3, 2)} | {f('rt60_error_s')} | "
+                         f"| {f('stft_l1_median', 1e3, 2)} | {rt60} | "
                          f"{f('drr_error_db', nd=2)} | {f('c50_error_db', nd=2)} |")
     floor = reports[0]["noise_floor_stft_l1"] if reports else float("nan")
     lines.append(f"\nengine noise floor (STFT L1 between two renders): {floor * 1e3:.2f} e-3")
