@@ -27,6 +27,7 @@ class PublishArgs:
     eval_json: str = "results/renderer_test.json"  # eval-renderer --json report of it
     out: str = str(DEFAULT_WEIGHTS)  # where the published weights go (a card goes beside)
     context: int = 20  # the context size whose scores the card headlines
+    note: str = ""  # free text for the card (e.g. the machine and wall time of the training)
 
 
 def _row(report: dict, size: int) -> dict:
@@ -75,7 +76,7 @@ def publish(a: PublishArgs) -> dict[str, object]:
                        "noise_floor_stft_l1": reports[0].get("noise_floor_stft_l1"),
                        "split": doc.get("split"), "profile": doc.get("profile"),
                        "scenes": len(reports[0].get("scenes", []))},
-        "published": time.strftime("%Y-%m-%d"),
+        "published": time.strftime("%Y-%m-%d"), "note": a.note,
     }
     write_json_atomic(out.with_suffix(".card.json"), card)
     lines = [f"# {out.name}: the {args.get('preset', '?')}-preset FS-RIR", "",
@@ -83,7 +84,8 @@ def publish(a: PublishArgs) -> dict[str, object]:
              f"- dataset: profile `{args.get('data_profile', '?')}`, "
              f"{card['train_scenes']} training scenes, config hash `{card['dataset_hash']}`",
              f"- step {raw['step']}, best validation STFT L1 {card['best_val_stft_l1']}",
-             f"- {size / 2**20:.1f} MiB, spectrogram profile `{raw['spec_profile']}`", "",
+             f"- {size / 2**20:.1f} MiB, spectrogram profile `{raw['spec_profile']}`",
+             *([f"- {a.note}"] if a.note else []), "",
              f"## Scores (context {a.context}, `{a.eval_json}`)", "",
              "| model | STFT L1 mean (1e-3) | RT60 err (s) | DRR err (dB) | C50 err (dB) |",
              "|---|---|---|---|---|"]
