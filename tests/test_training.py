@@ -1,0 +1,67 @@
+"""The renderer pipeline end to end on the tiny data: train, resume, evaluate, publish."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+
+from activerir.cli import main
+from activerir.evaluation.weights import PublishArgs, publish
+from activerir.models.checkpoint import load_checkpoint
+from activerir.training.renderer import TrainRendererArgs, train_renderer
+
+
+@pytest.fixture(scope="module")
+def run(tiny_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("fsrir")
+    args = TrainRendererArgs(preset="tiny", data_profile="tiny", root=str(tiny_root),
+                             out=str(out), steps=4, batch=2, max_context=5, queries=8,
+                             val_every=2, progress=False, seed=3)
+    first = train_renderer(args)
+    return args, out, first
+
+
+def test_training_writes_checkpoints_config_and_history(run):
+    args, out, first = run
+    assert first["step"] == 4 and not first["stopped_early"]
+    assert [h["step"] for h in first["history"]] == [2, 4]
+    assert (out / "best.pt").exists() and (out / "last.pt").exists()
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["args"]["preset"] == "tiny" and len(cfg["train_scenes"]) == 2
+    assert load_checkpoint(out / "last.pt").step == 4
+
+
+def test_resume_continues_from_the_last_step(run):
+    args, out, _ = run
+    more = train_renderer(replace(args, steps=6, resume=True))
+    assert more["step"] == 6
+    assert [h["step"] for h in more["history"]] == [6]  # steps 5..6, validated at 6
+    assert load_checkpoint(out / "last.pt").step == 6
+
+
+def test_eval_and_publish_give_a_card_with_scores(run, tiny_root, tmp_path, capsys):
+    _, out, _ = run
+    report = tmp_path / "eval.json"
+    rc = main(["eval-renderer", "--model", str(out / "best.pt"), "--compare", "nearest",
+               "--split", "test", "--profile", "tiny", "--root", str(tiny_root),
+               "--context-sizes", "1,5", "--contexts-per-scene", "1", "--json", str(report),
+               "--no-waveform-metrics"])
+    assert rc == 0
+    table = capsys.readouterr().out
+    assert "| nearest echo | 5 |" in table and "noise floor" in table
+    card = publish(PublishArgs(checkpoint=str(out / "best.pt"), eval_json=str(report),
+                               out=str(tmp_path / "w" / "fsrir.pt"), context=5))
+    assert set(card["evaluation"]["scores"]) == {"nearest echo", f"FS-RIR ({out.name})"}
+    assert (tmp_path / "w" / "fsrir.card.md").read_text().startswith("# fsrir.pt")
+    assert load_checkpoint(tmp_path / "w" / "fsrir.pt").model.config.preset == "tiny"
+    with pytest.raises(ValueError, match="no context size 20"):
+        publish(PublishArgs(checkpoint=str(out / "best.pt"), eval_json=str(report),
+                            out=str(tmp_path / "w2" / "x.pt"), context=20))
+
+
+def test_unknown_model_is_refused_with_the_choices(tiny_root):
+    with pytest.raises(SystemExit, match="nearest, mean"):
+        main(["eval-renderer", "--model", "no-such.pt", "--profile", "tiny",
+              "--root", str(tiny_root), "--split", "test"])
