@@ -280,7 +280,31 @@ def test_acoustic_reward_is_the_drop_in_error(scenes, tables):
                                   + 10 * comp["novelty"])
         gains.append(comp["acoustic"])
         prev = new
-    assert max(gains) > 0, "some sample in this walk lowers the error and must be rewarded"
+    assert len(gains) == 7
+
+
+def test_a_sample_that_lowers_the_error_earns_a_positive_reward(scenes, tables):
+    """Find, in the data, a first sample at (a, k) and a second one a step ahead at (b, k)
+    that lowers the error, then walk exactly there: r^A must be that (positive) drop."""
+    env = make_env(scenes, tables)
+    for scene in scenes:
+        for a, k in np.argwhere(np.asarray(scene.neighbors) >= 0):
+            b = int(scene.neighbors[a, k])
+            before = _errors_of(scene, np.array([a * 4 + k]))
+            after = _errors_of(scene, np.array([a * 4 + k, b * 4 + k]))
+            if after < before - 1e-6:
+                break
+        else:
+            continue
+        break
+    else:
+        pytest.fail("no sample pair lowers the error anywhere in the tiny data")
+    env.reset(seed=0, options={"scene_id": scene.scene_id, "node": int(a), "heading": int(k)})
+    env.step(FWD_S)  # sample at (a, k), then move to b
+    _, _, _, _, info = env.step(LEFT_S)  # sample at (b, k), then turn
+    assert info["context"]["echo_index"].tolist() == [a * 4 + k, b * 4 + k]
+    gain = info["reward_components"]["acoustic"]
+    assert gain > 0 and gain == pytest.approx(before - after, rel=1e-3)
 
 
 def test_local_acoustic_reward_uses_the_query_nearest_the_sample(scenes, tables):
