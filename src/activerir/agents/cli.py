@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
 from activerir.agents import BASELINES
 from activerir.env.acoustic_model import AcousticModel
@@ -30,17 +29,14 @@ def acoustic_model(spec: str, spec_profile: str) -> AcousticModel | None:
     """The acoustic model named on the command line (None: the environment's default)."""
     if spec == "nearest":
         return None
-    path = Path(spec)
-    if spec == "default":
-        from activerir.models.pretrained import default_weights
+    from activerir.models.pretrained import resolve_weights
 
-        found = default_weights()
-        if found is None:
-            raise SystemExit("--model default: this checkout has no committed FS-RIR weights")
-        path = found
-    if not path.exists():
-        raise SystemExit(f"--model {spec!r}: no such checkpoint; expected nearest, default or "
-                         "a .pt file from activerir train-renderer")
+    path = resolve_weights(spec)
+    if path is None:
+        what = "this checkout has no committed FS-RIR weights" if spec == "default" else \
+            "no such checkpoint; expected nearest, default or a .pt file from activerir " \
+            "train-renderer"
+        raise SystemExit(f"--model {spec!r}: {what}")
     import torch
 
     from activerir.models.acoustic import FSRIRModel

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
@@ -76,17 +75,14 @@ def model_factory(spec: str, data_profile_spec: str, naf_preset: str = "cpu",
             return fit_naf(c.poses[:, :2], c.poses, c.echo_mag, bounds, cfg, steps=naf_steps)
 
         return f"NAF ({'dense pool' if spec == 'naf-dense' else 'context echoes'})", naf
-    if spec == "default":
-        from activerir.evaluation.weights import default_weights
+    from activerir.models.pretrained import resolve_weights
 
-        found = default_weights()
-        if found is None:
-            raise SystemExit("--model default: this checkout has no committed weights; train "
-                             "with activerir train-renderer and publish with "
-                             "activerir publish-weights")
-        spec = str(found)
-    path = Path(spec)
-    if not path.exists():
+    path = resolve_weights(spec)
+    if path is None and spec == "default":
+        raise SystemExit("--model default: this checkout has no committed weights; train "
+                         "with activerir train-renderer and publish with "
+                         "activerir publish-weights")
+    if path is None:
         raise SystemExit(f"--model {spec!r}: no such checkpoint; give a .pt file or one of "
                          f"{', '.join(BUILTIN_MODELS)}")
     from activerir.models.checkpoint import load_checkpoint

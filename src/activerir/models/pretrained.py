@@ -12,3 +12,10 @@ DEFAULT_WEIGHTS = ASSETS / "fsrir-cpu.pt"
 def default_weights() -> Path | None:
     """The committed cpu-preset FS-RIR, or None if this checkout has none."""
     return DEFAULT_WEIGHTS if DEFAULT_WEIGHTS.exists() else None
+
+
+def resolve_weights(spec: str) -> Path | None:
+    """The checkpoint a command-line model spec names: ``default`` is the committed FS-RIR
+    (None if this checkout has none), anything else a path (None if it does not exist)."""
+    path = default_weights() if spec == "default" else Path(spec)
+    return path if path is not None and path.exists() else None
