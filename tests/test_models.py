@@ -403,3 +403,38 @@ def test_naf_bad_input_errors() -> None:
         fit_naf(src, rcv, mag, (1, 0, 0, 1), cfg, steps=1)
     with pytest.raises(ValueError, match="at least one"):
         fit_naf(src[:0], rcv[:0], mag[:0], (0, 0, 1, 1), cfg, steps=1)
+
+
+# ------------------------------------------------------------------------------ warm start
+def test_query_geometry_encodes_distance_and_bearing() -> None:
+    from activerir.models.encoding import source_in_receiver_frame
+
+    rcv = torch.tensor([[[1.0, 1.0, math.pi / 2], [0.0, 0.0, 0.0]]])  # facing +y, facing +x
+    src = torch.tensor([[[0.0, 1.0], [0.0, -2.0]]])
+    geo = source_in_receiver_frame(src, rcv)[0]
+    assert torch.allclose(geo[:, 0], torch.tensor([1.0, 2.0]))
+    # the first receiver faces +y, so a source at -x is on its left; the second has it on its right
+    assert torch.allclose(geo[:, 1], torch.tensor([math.pi / 2, -math.pi / 2]), atol=1e-6)
+
+
+def test_warm_start_from_a_checkpoint_without_query_geometry(tmp_path) -> None:
+    from activerir.models.checkpoint import warm_start
+
+    rng = np.random.default_rng(11)
+    old = tiny_model(3, query_geometry=False)
+    path = tmp_path / "old.pt"
+    save_checkpoint(path, old)
+    # the field is missing from checkpoints written before it existed: they load as trained
+    raw = torch.load(path, weights_only=True)
+    del raw["config"]["query_geometry"]
+    torch.save(raw, path)
+    assert not load_checkpoint(path).config.query_geometry
+
+    new = tiny_model(4)  # query_geometry=True: the query projection reads more inputs
+    ctx, q = make_context(rng, 5), make_queries(rng, 6)
+    assert not np.allclose(new.predict(ctx, q), old.predict(ctx, q))
+    assert warm_start(new, path) == ["query_proj.weight"]
+    # new input columns start at zero: the same function as the checkpoint until trained
+    assert np.allclose(new.predict(ctx, q), old.predict(ctx, q), atol=1e-6)
+    with pytest.raises(ValueError, match="incompatible shapes.*d_model|cannot warm-start"):
+        warm_start(tiny_model(0, d_model=16, n_heads=2), path)

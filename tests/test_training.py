@@ -6,6 +6,7 @@ import json
 from dataclasses import replace
 
 import pytest
+import torch
 
 from activerir.cli import main
 from activerir.evaluation.weights import PublishArgs, publish
@@ -39,6 +40,18 @@ def test_resume_continues_from_the_last_step(run):
     assert more["step"] == 6
     assert [h["step"] for h in more["history"]] == [6]  # steps 5..6, validated at 6
     assert load_checkpoint(out / "last.pt").step == 6
+
+
+def test_init_from_starts_a_new_run_from_another_runs_weights(run, tmp_path):
+    args, out, _ = run
+    warm = replace(args, out=str(tmp_path / "warm"), steps=2, init_from=str(out / "best.pt"))
+    res = train_renderer(replace(warm, lr=0.0))  # lr 0: the weights stay the checkpoint's
+    assert res["step"] == 2  # a new run: its own step count
+    a = load_checkpoint(out / "best.pt").model.state_dict()
+    b = load_checkpoint(tmp_path / "warm" / "last.pt").model.state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ValueError, match="preset 'tiny', expected 'cpu'"):
+        train_renderer(replace(warm, preset="cpu", out=str(tmp_path / "bad")))
 
 
 def test_eval_and_publish_give_a_card_with_scores(run, tiny_root, tmp_path, capsys):

@@ -149,6 +149,43 @@ def load_checkpoint(path: str | Path, *, spec_profile: str | None = None,
                       rng=raw["rng"], extra=raw["extra"])
 
 
+def warm_start(model: nn.Module, path: str | Path) -> list[str]:
+    """Copy a checkpoint's weights into a model of a (slightly) different config.
+
+    Tensors of equal shape are copied. A 2-D weight with the same rows and more columns (a
+    linear layer that now reads extra input features, e.g. ``query_geometry``) gets the old
+    weight in its leading columns and zeros in the new ones, so the warm-started model computes
+    exactly what the checkpoint did until training moves the new columns. Anything else that
+    differs raises ValueError naming the tensors. Returns the names of the widened tensors.
+    """
+    raw = read_checkpoint(path)
+    old = raw["state_dict"]
+    new = _bare(model).state_dict()
+    missing = sorted(set(new) - set(old))
+    unexpected = sorted(set(old) - set(new))
+    mismatched, widened = [], []
+    for name, t in new.items():
+        if name not in old or old[name].shape == t.shape:
+            continue
+        o = old[name]
+        if t.ndim == 2 and o.ndim == 2 and o.shape[0] == t.shape[0] and o.shape[1] < t.shape[1]:
+            widened.append(name)
+        else:
+            mismatched.append(f"{name} {tuple(o.shape)} -> {tuple(t.shape)}")
+    if missing or unexpected or mismatched:
+        raise ValueError(f"{path}: cannot warm-start from it; missing {missing}, unexpected "
+                         f"{unexpected}, incompatible shapes {mismatched}")
+    with torch.no_grad():
+        for name, t in new.items():
+            o = old[name].to(t.dtype)
+            if name in widened:
+                t.zero_()
+                t[:, : o.shape[1]] = o
+            else:
+                t.copy_(o)
+    return widened
+
+
 def resume(path: str | Path, make_optimizer: Any, *, spec_profile: str | None = None,
            preset: str | None = None, map_location: str | torch.device = "cpu",
            ) -> tuple[FSRIR, torch.optim.Optimizer, Checkpoint]:

@@ -52,6 +52,36 @@ def sinusoids(x: torch.Tensor, freqs: torch.Tensor) -> torch.Tensor:
     return enc.flatten(-3)  # (..., D * nf * 2)
 
 
+def source_in_receiver_frame(src_xy: torch.Tensor, rcv: torch.Tensor) -> torch.Tensor:
+    """(B, N, 2) distance (m) and bearing (rad, 0 = straight ahead, positive to the left) of
+    each source as the receiver (x, y, theta) hears it."""
+    d = src_xy - rcv[..., :2]
+    dist = torch.linalg.vector_norm(d, dim=-1)
+    bearing = wrap_angle(torch.atan2(d[..., 1], d[..., 0]) - rcv[..., 2])
+    return torch.stack([dist, bearing], dim=-1)
+
+
+class QueryGeometryEncoding(torch.nn.Module):
+    """What a query's direct sound depends on, spelled out: the source-receiver distance (sin/cos
+    at ``freqs``, log(d + 0.1) and 1 / (d + 0.5): the arrival time and the 1/r level) and the
+    source's bearing in the receiver frame (harmonics: which ear faces it). The five pose numbers
+    hold the same information, but a small network learns these nonlinear functions of them
+    slowly, and the direct sound is what DRR measures."""
+
+    def __init__(self, freqs: tuple[float, ...], harmonics: int) -> None:
+        super().__init__()
+        self.register_buffer("freqs", torch.tensor(freqs, dtype=torch.float32), persistent=False)
+        self.register_buffer("harmonics", torch.arange(1, harmonics + 1, dtype=torch.float32),
+                             persistent=False)
+        self.out_dim = 2 * len(freqs) + 2 + 2 * harmonics
+
+    def forward(self, src_xy: torch.Tensor, rcv: torch.Tensor) -> torch.Tensor:
+        geo = source_in_receiver_frame(src_xy, rcv)  # (..., 2)
+        dist, bearing = geo[..., :1], geo[..., 1:]
+        return torch.cat([sinusoids(dist, self.freqs), torch.log(dist + 0.1),
+                          1.0 / (dist + 0.5), sinusoids(bearing, self.harmonics)], dim=-1)
+
+
 class PoseEncoding(torch.nn.Module):
     """Encodes the five relative pose numbers; ``out_dim`` = 4 * 2 * len(freqs) + 2 * harmonics."""
 

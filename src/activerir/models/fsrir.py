@@ -27,7 +27,7 @@ from torch import nn
 
 from activerir.acoustics.spectrogram import get_profile, log_mag
 from activerir.env.acoustic_model import Context, Queries
-from activerir.models.encoding import PoseEncoding, relative_pose5
+from activerir.models.encoding import PoseEncoding, QueryGeometryEncoding, relative_pose5
 from activerir.models.resnet import NORMS, ResNet, norm2d
 
 VISUAL, ECHO = 0, 1  # modality tag indices
@@ -74,6 +74,11 @@ class FSRIRConfig:
     """sin(k dθ), cos(k dθ) for k = 1..this encode the heading difference"""
     tag_dim: int = 8
     """size of the learned modality tag"""
+    query_geometry: bool = True
+    """also encode each query's source distance and bearing from the receiver
+    (:class:`~activerir.models.encoding.QueryGeometryEncoding`); not in FS-RIR, which gives
+    the decoder the five relative pose numbers only. Checkpoints from before this field load
+    with False"""
     dec_start: tuple[int, int] = (8, 5)
     """(freq, time) grid the spectrogram decoder starts from"""
     dec_channels: tuple[int, ...] = (32, 16, 8)
@@ -117,7 +122,7 @@ class FSRIRConfig:
                           n_heads=8, enc_layers=6, dec_layers=6, ffn=2048, dropout=0.1,
                           pose_freqs=(1.0, 0.1, 0.01, 0.001), heading_harmonics=4,
                           dec_start=(4, 4), dec_channels=(64, 64, 64, 32, 32, 16, 16),
-                          dec_out_kernel=3, dec_out_upsample=1),
+                          dec_out_kernel=3, dec_out_upsample=1, query_geometry=False),
             "tiny": dict(image_size=32, enc_widths=(8, 16), enc_blocks=(1, 1), enc_stem_kernel=3,
                          d_model=32, n_heads=2, enc_layers=1, dec_layers=1, ffn=64,
                          dec_channels=(16, 8, 8)),
@@ -204,7 +209,10 @@ class FSRIR(nn.Module):
         self.echo_enc = ResNet(2, cfg.enc_widths, cfg.enc_blocks, cfg.enc_stem_kernel, cfg.norm)
         self.tags = nn.Embedding(2, cfg.tag_dim)
         self.ctx_proj = nn.Linear(feat + self.pose_enc.out_dim + cfg.tag_dim, cfg.d_model)
-        self.query_proj = nn.Linear(self.pose_enc.out_dim, cfg.d_model)
+        self.query_geo = (QueryGeometryEncoding(cfg.pose_freqs, cfg.heading_harmonics)
+                          if cfg.query_geometry else None)
+        q_dim = self.pose_enc.out_dim + (self.query_geo.out_dim if self.query_geo else 0)
+        self.query_proj = nn.Linear(q_dim, cfg.d_model)
         enc_layer = nn.TransformerEncoderLayer(cfg.d_model, cfg.n_heads, cfg.ffn, cfg.dropout,
                                                batch_first=True)
         self.encoder = nn.TransformerEncoder(enc_layer, cfg.enc_layers,
@@ -308,7 +316,10 @@ class FSRIR(nn.Module):
         """(B, K, 2, F, T) log magnitude for queries (B, K, 2) / (B, K, 3) against an encoded
         context; ``ref`` (B, 3) is the first context pose."""
         b, k = q_src.shape[:2]
-        q = self.query_proj(self.pose_enc(relative_pose5(q_src, q_rcv, ref)))  # (B, K, d)
+        q_in = self.pose_enc(relative_pose5(q_src, q_rcv, ref))  # (B, K, P)
+        if self.query_geo is not None:
+            q_in = torch.cat([q_in, self.query_geo(q_src, q_rcv)], dim=-1)  # (B, K, P + G)
+        q = self.query_proj(q_in)  # (B, K, d)
         # each query may attend to itself only: no query-query interaction
         only_self = ~torch.eye(k, dtype=torch.bool, device=q.device)  # (K, K) True = blocked
         h = self.decoder(q, memory, tgt_mask=only_self, memory_key_padding_mask=pad)  # (B, K, d)
@@ -390,8 +401,14 @@ def check_profile(config: FSRIRConfig, spec_profile: str) -> None:
             "trained on this data's profile or rebuild the data with the renderer's profile")
 
 
+#: Fields added after checkpoints were written, with the value that reproduces those checkpoints.
+_LEGACY_DEFAULTS = {"query_geometry": False}
+
+
 def config_from_dict(d: dict) -> FSRIRConfig:
-    """Rebuild a config saved with dataclasses.asdict (lists back to tuples)."""
+    """Rebuild a config saved with dataclasses.asdict (lists back to tuples); fields a
+    checkpoint predates take the value the checkpoint was trained with."""
+    d = {**_LEGACY_DEFAULTS, **d}
     names = {f.name for f in dataclasses.fields(FSRIRConfig)}
     unknown = set(d) - names
     if unknown:

@@ -4,6 +4,8 @@ Contexts of 1..N samples drawn uniformly without replacement from a training sce
 poses, 60 queries per datapoint from the scene's training pool, Adam at lr 1e-4, FS-RIR's loss.
 Checkpoints (``last.pt``) every few minutes and on interrupt, ``--resume`` continues exactly
 (model, optimizer, sampler and RNG states), ``best.pt`` keeps the best validation STFT L1.
+``--init-from`` starts a new run from another run's weights (see
+:func:`activerir.models.checkpoint.warm_start`: a config that adds input features may differ).
 Several processes or machines: launch with ``torchrun`` (DistributedDataParallel; gloo on CPU,
 NCCL on GPU); each rank draws its own batches, gradients are averaged.
 """
@@ -30,7 +32,13 @@ from activerir.data.contexts import (
 )
 from activerir.data.scene_data import SceneData
 from activerir.io import write_json_atomic
-from activerir.models.checkpoint import load_checkpoint, resume, save_checkpoint
+from activerir.models.checkpoint import (
+    check_compatible,
+    load_checkpoint,
+    resume,
+    save_checkpoint,
+    warm_start,
+)
 from activerir.models.distributed import (
     DistInfo,
     cleanup,
@@ -64,6 +72,7 @@ class TrainRendererArgs:
     val_context: int = 20  # context size used for validation
     checkpoint_minutes: float = 5.0  # minutes between last.pt checkpoints
     resume: bool = False  # continue from out/last.pt
+    init_from: str | None = None  # warm-start the weights from this checkpoint (fresh optimizer)
     num_train_scenes: int | None = None  # use only the first N training scenes
     num_val_scenes: int | None = None  # use only the first N validation scenes
     threads: int = 0  # torch threads (0: torch's default)
@@ -121,6 +130,13 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
         cfg = FSRIRConfig.preset_config(a.preset)
         model = FSRIR(cfg)
         model.check_compatible(spec_profile)
+        if a.init_from:
+            check_compatible(a.init_from, spec_profile, preset=a.preset)
+            widened = warm_start(model, a.init_from)
+            if info.is_main:
+                print(f"warm start from {a.init_from}" +
+                      (f" (new input columns start at 0 in {', '.join(widened)})"
+                       if widened else ""))
         model.to(device)
         opt = make_opt(model.parameters())
     net = wrap_model(model, info)
