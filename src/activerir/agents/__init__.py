@@ -7,6 +7,7 @@ from __future__ import annotations
 from activerir.agents.base import Agent
 from activerir.agents.baselines import ForwardAgent, GreedyAgent, RandomAgent, UniformAgent
 from activerir.agents.frontier import FrontierAgent
+from activerir.agents.policy import PolicyAgent
 from activerir.env.config import EnvConfig
 
 BASELINES: dict[str, type[Agent]] = {
@@ -18,10 +19,20 @@ BASELINES: dict[str, type[Agent]] = {
 }
 
 
-def make_agent(name: str, config: EnvConfig | None = None, seed: int | None = None) -> Agent:
-    """A baseline by name, set up for an environment of ``config`` (budgets, map geometry)."""
+def is_policy_path(name: str) -> bool:
+    """Whether an agent name is a policy checkpoint (a ``.pt`` file from train-policy)."""
+    return name.endswith(".pt")
+
+
+def make_agent(name: str, config: EnvConfig | None = None, seed: int | None = None
+               ) -> Agent | PolicyAgent:
+    """A baseline by name, or a trained policy given as its checkpoint path (``*.pt``), set
+    up for an environment of ``config`` (budgets, map geometry)."""
+    if is_policy_path(name):
+        return PolicyAgent.load(name, seed=seed)
     if name not in BASELINES:
-        raise ValueError(f"unknown agent {name!r}; available: {', '.join(BASELINES)}")
+        raise ValueError(f"unknown agent {name!r}; available: {', '.join(BASELINES)} or a "
+                         "policy checkpoint (.pt) from activerir train-policy")
     cfg = config or EnvConfig()
     kwargs: dict[str, object] = {"time_budget": cfg.time_budget,
                                  "sample_budget": cfg.sample_budget, "seed": seed}
@@ -31,4 +42,4 @@ def make_agent(name: str, config: EnvConfig | None = None, seed: int | None = No
 
 
 __all__ = ["BASELINES", "Agent", "ForwardAgent", "FrontierAgent", "GreedyAgent",
-           "RandomAgent", "UniformAgent", "make_agent"]
+           "PolicyAgent", "RandomAgent", "UniformAgent", "is_policy_path", "make_agent"]

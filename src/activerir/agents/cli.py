@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 
-from activerir.agents import BASELINES
+from activerir.agents import BASELINES, is_policy_path
 from activerir.env.acoustic_model import AcousticModel
 
 
@@ -12,7 +13,7 @@ from activerir.env.acoustic_model import AcousticModel
 class RolloutArgs:
     """activerir rollout"""
 
-    agent: str = "random"  # random, forward, greedy, uniform, frontier, or all of them: all
+    agent: str = "random"  # baseline name, all (every baseline), a policy .pt; comma-separated
     split: str = "test"  # split whose scenes the episodes run on
     episodes: int = 4  # episodes per agent (episode i is seeded seed + i)
     out: str = "rollouts"  # output folder: OUT/AGENT/episode_III.json and .png, summary.*
@@ -52,11 +53,16 @@ def cmd_rollout(a: RolloutArgs) -> int:
     from activerir.env.environment import load_scenes
     from activerir.env.tables import build_env_tables
 
-    names = list(BASELINES) if a.agent == "all" else [a.agent]
+    names: list[str] = []
+    for item in a.agent.split(","):
+        names += list(BASELINES) if item == "all" else [item]
     for name in names:
-        if name not in BASELINES:
+        if is_policy_path(name):
+            if not Path(name).exists():
+                raise SystemExit(f"--agent {name!r}: no such policy checkpoint")
+        elif name not in BASELINES:
             raise SystemExit(f"--agent {name!r} is not a baseline; expected one of "
-                             f"{', '.join(BASELINES)} or all")
+                             f"{', '.join(BASELINES)}, all, or a policy checkpoint (.pt)")
     try:
         scenes = load_scenes(a.split, a.profile, None, load_split(a.split, a.profile, a.root))
     except (FileNotFoundError, ValueError, KeyError) as exc:

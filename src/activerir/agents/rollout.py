@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from activerir.acoustics.spectrogram import stft_mag
-from activerir.agents import make_agent
+from activerir.agents import is_policy_path, make_agent
 from activerir.data.scene_data import SceneData
 from activerir.env.acoustic_model import AcousticModel, Queries
 from activerir.env.config import EnvConfig, action_name
@@ -40,6 +40,13 @@ def eval_error(core: EpisodeBatch, row: int, model: AcousticModel) -> float:
     return float(query_errors(np.asarray(pred, np.float32), gt).mean())
 
 
+def agent_label(agent_name: str) -> str:
+    """The name an agent's results go under: the baseline's, or ``policy-<run folder>``."""
+    if is_policy_path(agent_name):
+        return f"policy-{Path(agent_name).resolve().parent.name}"
+    return agent_name
+
+
 def run_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int,
                 model: AcousticModel) -> dict[str, Any]:
     """One episode of a fresh ``agent_name`` agent, seeded ``seed``; its record."""
@@ -60,7 +67,7 @@ def run_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int,
     comps = {k: float(sum(s["reward_components"][k] for s in steps))
              for k in steps[0]["reward_components"]}
     return {
-        "agent": agent_name, "seed": seed, "scene_id": info["scene_id"],
+        "agent": agent_label(agent_name), "seed": seed, "scene_id": info["scene_id"],
         "start": {"node": int(env.core.path[0, 0] // 4 - env.tables.node_offset[
             env.core.scene[0]]), "heading": int(env.core.path[0, 0] % 4)},
         "trajectory": poses, "steps": steps,
@@ -136,7 +143,7 @@ def run_rollouts(agent_name: str, split: str = "val", episodes: int = 4,
     env = ActiveAcousticSamplingEnv(split, profile, data_root=data_root, scenes=scenes,
                                     acoustic_model=model, config=config, **env_kwargs)
     model = env.acoustic_model
-    out = Path(out_dir) / agent_name
+    out = Path(out_dir) / agent_label(agent_name)
     header = {"format_version": ROLLOUT_FORMAT_VERSION, "kind": "activerir-rollout",
               "config_hash": config_hash(env.config), "config": asdict(env.config),
               "split": split}
@@ -147,9 +154,9 @@ def run_rollouts(agent_name: str, split: str = "val", episodes: int = 4,
         if pictures:
             save_picture(env, rec, out / f"episode_{i:03d}.png")
         rows.append(rec)
-    table = summary_table(agent_name, rows)
+    table = summary_table(agent_label(agent_name), rows)
     write_json_atomic(out / "summary.json", header | {
-        "agent": agent_name, "episodes": [
+        "agent": agent_label(agent_name), "episodes": [
             {k: r[k] for k in ("seed", "scene_id", "return", "final_error", "explored_area",
                                "collisions")} | {"samples": len(r["samples"]["poses"])}
             for r in rows],
@@ -162,14 +169,15 @@ def run_rollouts(agent_name: str, split: str = "val", episodes: int = 4,
 def summary_table(agent_name: str, rows: list[dict[str, Any]]) -> str:
     """A plain-text table: one line per episode and their mean."""
     w = max([14] + [len(r["scene_id"]) for r in rows])
-    head = (f"{'agent':<9} {'ep':>3} {'scene':<{w}} {'samples':>7} {'area m2':>8} "
+    n = max(9, len(agent_name))
+    head = (f"{'agent':<{n}} {'ep':>3} {'scene':<{w}} {'samples':>7} {'area m2':>8} "
             f"{'collide':>7} {'return':>10} {'STFT L1 e-3':>11}")
     lines = [head, "-" * len(head)]
     for i, r in enumerate(rows):
-        lines.append(f"{agent_name:<9} {i:>3} {r['scene_id']:<{w}} "
+        lines.append(f"{agent_name:<{n}} {i:>3} {r['scene_id']:<{w}} "
                      f"{len(r['samples']['poses']):>7} {r['explored_area']:>8.1f} "
                      f"{r['collisions']:>7} {r['return']:>10.1f} {r['final_error'] * 1e3:>11.3f}")
-    lines.append(f"{agent_name:<9} {'all':>3} {'(mean)':<{w}} "
+    lines.append(f"{agent_name:<{n}} {'all':>3} {'(mean)':<{w}} "
                  f"{np.mean([len(r['samples']['poses']) for r in rows]):>7.1f} "
                  f"{np.mean([r['explored_area'] for r in rows]):>8.1f} "
                  f"{np.mean([r['collisions'] for r in rows]):>7.1f} "

@@ -1,0 +1,171 @@
+"""The PPO core every sampling policy and reward ablation trains with (one copy, tested).
+
+PPO (Schulman et al. 2017) with generalised advantage estimation, a recurrent actor-critic and
+DD-PPO's decentralised scheme (Wijmans et al. 2020): every process collects its own rollouts
+and gradients are averaged with ``torch.distributed`` before each optimizer step, advantages
+normalised with the mean and variance over all processes.
+
+Rollouts come from the Gymnasium vector environment in next-step autoreset mode: the step after
+an episode ends only resets that environment (its action is ignored, its reward is 0), so that
+step is marked invalid and left out of the loss, and the episode's last real step is terminal
+(T is in the observation as ``time_left``, so ending at T is part of the task, not a
+truncation to bootstrap through).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from activerir.models.distributed import DistInfo
+from activerir.models.policy import OBS_KEYS, ActiveRIRPolicy
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO settings (defaults: habitat-lab's DD-PPO where the public ActiveRIR code differs,
+    see ``reference.md`` Sec. 3)."""
+
+    rollout_steps: int = 128
+    """steps per environment per rollout"""
+    epochs: int = 2
+    """passes over each rollout"""
+    minibatches: int = 2
+    """minibatches per pass (split by environment: each keeps whole sequences)"""
+    clip: float = 0.2
+    """PPO ratio clip"""
+    value_coef: float = 0.5
+    """value loss weight"""
+    entropy_coef: float = 0.01
+    """entropy bonus weight"""
+    lr: float = 2.5e-4
+    """Adam learning rate"""
+    eps: float = 1e-5
+    """Adam epsilon"""
+    max_grad_norm: float = 0.5
+    """gradient norm clip"""
+    gamma: float = 0.99
+    """discount"""
+    gae_lambda: float = 0.95
+    """GAE lambda"""
+    reward_scale: float = 0.01
+    """rewards are multiplied by this before learning (the paper's weights give returns in the
+    hundreds; the value head learns scaled returns)"""
+
+    def __post_init__(self) -> None:
+        if self.rollout_steps < 1 or self.epochs < 1 or self.minibatches < 1:
+            raise ValueError(f"rollout_steps {self.rollout_steps}, epochs {self.epochs} and "
+                             f"minibatches {self.minibatches} must be >= 1")
+
+
+def compute_gae(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor,
+                last_value: torch.Tensor, gamma: float, lam: float
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+    """Generalised advantage estimates and returns of a (L, B) rollout.
+
+    ``dones[t]`` is True when the episode ended with step t (no bootstrapping through it);
+    ``last_value`` (B,) is the value of the observation after the last step.
+    """
+    steps = rewards.shape[0]
+    adv = torch.zeros_like(rewards)
+    running = torch.zeros_like(last_value)
+    next_value = last_value
+    for t in reversed(range(steps)):
+        live = 1.0 - dones[t].to(rewards.dtype)
+        delta = rewards[t] + gamma * next_value * live - values[t]
+        running = delta + gamma * lam * live * running
+        adv[t] = running
+        next_value = values[t]
+    return adv, adv + values
+
+
+class RolloutBuffer:
+    """One rollout of B environments: observations, actions, log-probabilities, values,
+    rewards, episode ends, starts and validity, plus the GRU state before its first step."""
+
+    def __init__(self, steps: int, num_envs: int, obs_space: dict[str, tuple[tuple, np.dtype]],
+                 hidden: int) -> None:
+        self.steps, self.num_envs = steps, num_envs
+        self.obs = {k: torch.zeros((steps, num_envs, *shape), dtype=torch.from_numpy(
+            np.zeros(0, dtype)).dtype) for k, (shape, dtype) in obs_space.items()}
+        z = lambda dtype=torch.float32: torch.zeros(steps, num_envs, dtype=dtype)  # noqa: E731
+        self.actions, self.logp, self.values = z(torch.int64), z(), z()
+        self.rewards, self.dones, self.starts, self.valid = z(), z(torch.bool), z(torch.bool), \
+            z(torch.bool)
+        self.state0 = torch.zeros(num_envs, hidden)
+
+    def put_obs(self, t: int, obs: dict[str, np.ndarray]) -> None:
+        for k in self.obs:
+            self.obs[k][t] = torch.as_tensor(obs[k])
+
+
+def obs_tensors(obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
+    """The policy's inputs from a batched environment observation."""
+    return {k: torch.as_tensor(obs[k]) for k in OBS_KEYS}
+
+
+def _all_reduce_mean(x: torch.Tensor, info: DistInfo) -> torch.Tensor:
+    if info.distributed:
+        import torch.distributed as dist
+
+        dist.all_reduce(x)
+        x /= info.world_size
+    return x
+
+
+def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: RolloutBuffer,
+               last_value: torch.Tensor, cfg: PPOConfig, info: DistInfo,
+               generator: torch.Generator | None = None) -> dict[str, float]:
+    """PPO epochs over one rollout; returns mean losses and statistics (``losses/...``)."""
+    adv, ret = compute_gae(buf.rewards * cfg.reward_scale, buf.values, buf.dones,
+                           last_value, cfg.gamma, cfg.gae_lambda)
+    valid = buf.valid.to(torch.float32)
+    # advantage normalisation over the valid steps of every process (DD-PPO)
+    stats = torch.stack([(adv * valid).sum(), (adv * adv * valid).sum(), valid.sum()])
+    stats = _all_reduce_mean(stats, info) * info.world_size
+    mean = stats[0] / stats[2].clamp(min=1)
+    std = (stats[1] / stats[2].clamp(min=1) - mean ** 2).clamp(min=1e-8).sqrt()
+    adv = (adv - mean) / (std + 1e-8)
+
+    b = buf.num_envs
+    per = max(1, b // cfg.minibatches)
+    log: dict[str, list[float]] = {}
+    for _ in range(cfg.epochs):
+        order = torch.randperm(b, generator=generator)
+        for start in range(0, b, per):
+            cols = order[start: start + per]
+            obs = {k: v[:, cols] for k, v in buf.obs.items()}
+            logits, values, _ = policy(obs, buf.state0[cols], buf.starts[:, cols])
+            logp_all = torch.log_softmax(logits, -1)  # (L, b, A)
+            logp = logp_all.gather(-1, buf.actions[:, cols, None])[..., 0]
+            ratio = torch.exp(logp - buf.logp[:, cols])
+            a = adv[:, cols]
+            m = valid[:, cols]
+            n = m.sum().clamp(min=1)
+            surrogate = torch.min(ratio * a, ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * a)
+            policy_loss = -(surrogate * m).sum() / n
+            value_loss = 0.5 * (((values - ret[:, cols]) ** 2) * m).sum() / n
+            entropy = (-(logp_all.exp() * logp_all).sum(-1) * m).sum() / n
+            loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if info.distributed:
+                for p in policy.parameters():  # every rank reduces every tensor, in order
+                    if p.grad is None:  # e.g. the echo encoder when no echo was heard
+                        p.grad = torch.zeros_like(p)
+                    _all_reduce_mean(p.grad, info)
+            grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
+            opt.step()
+            with torch.no_grad():
+                clip_frac = ((((ratio - 1).abs() > cfg.clip).float() * m).sum() / n)
+                approx_kl = (((ratio - 1) - torch.log(ratio)) * m).sum() / n
+            for k, v in (("losses/policy", policy_loss), ("losses/value", value_loss),
+                         ("losses/entropy", entropy), ("losses/clip_fraction", clip_frac),
+                         ("losses/approx_kl", approx_kl), ("losses/grad_norm", grad_norm)):
+                log.setdefault(k, []).append(float(v.detach()))
+    return {k: float(np.mean(v)) for k, v in log.items()}
+
+
+__all__ = ["PPOConfig", "RolloutBuffer", "compute_gae", "obs_tensors", "ppo_update"]

@@ -1,0 +1,265 @@
+"""The ActiveRIR policy and its PPO core: advantages, recurrence, learning, DD-PPO, training runs
+that resume and reproduce, and the trained policy as a rollout agent."""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import torch.multiprocessing as mp
+
+from activerir.io import StaleFileError
+from activerir.models.distributed import DistInfo, cleanup, free_port, init_distributed
+from activerir.models.policy import ActiveRIRPolicy, PolicyConfig, load_policy, save_policy
+from activerir.training.policy import TrainPolicyArgs, train_policy
+from activerir.training.ppo import PPOConfig, RolloutBuffer, compute_gae, ppo_update
+
+SPEC = (2, 16, 9)  # a small echo spectrogram: the network pools whatever size it gets
+SPACE = {"rgb": ((24, 24, 3), np.uint8), "map": ((16, 16, 4), np.uint8),
+         "echo": (SPEC, np.float32), "pose": ((4,), np.float32),
+         "time_left": ((1,), np.float32), "samples_left": ((1,), np.float32)}
+
+
+def tiny_policy(seed: int = 0) -> ActiveRIRPolicy:
+    torch.manual_seed(seed)
+    return ActiveRIRPolicy(PolicyConfig.preset_config("tiny"))
+
+
+def random_obs(g: torch.Generator, *lead: int) -> dict[str, torch.Tensor]:
+    obs = {
+        "rgb": torch.randint(0, 256, (*lead, 24, 24, 3), generator=g, dtype=torch.uint8),
+        "map": torch.randint(0, 2, (*lead, 16, 16, 4), generator=g, dtype=torch.uint8) * 255,
+        "echo": torch.randn(*lead, *SPEC, generator=g) - 4.0,
+        "pose": torch.randn(*lead, 4, generator=g),
+        "time_left": torch.rand(*lead, 1, generator=g) * 0.9,
+        "samples_left": torch.rand(*lead, 1, generator=g),
+    }
+    skipped = torch.rand(*lead, generator=g) < 0.5  # no echo heard at half the steps
+    obs["echo"][skipped] = 0.0
+    return obs
+
+
+def synthetic_buffer(steps: int, envs: int, policy: ActiveRIRPolicy, seed: int,
+                     good_action: int = 3) -> RolloutBuffer:
+    """A rollout of random observations whose actions came from ``policy``; an action earns
+    reward 1 when it is ``good_action``; every step ends its episode."""
+    g = torch.Generator().manual_seed(seed)
+    buf = RolloutBuffer(steps, envs, SPACE, policy.config.hidden)
+    buf.obs = random_obs(g, steps, envs)
+    buf.starts[:] = True
+    with torch.no_grad():
+        logits, values, _ = policy(buf.obs, buf.state0, buf.starts)
+    buf.actions = torch.multinomial(torch.softmax(logits, -1).reshape(-1, 6), 1,
+                                    generator=g).view(steps, envs)
+    buf.logp = torch.log_softmax(logits, -1).gather(-1, buf.actions[..., None])[..., 0]
+    buf.values = values
+    buf.rewards = (buf.actions == good_action).float() * 100.0  # x reward_scale 0.01 = 1
+    buf.dones[:] = True
+    buf.valid[:] = True
+    return buf
+
+
+# ------------------------------------------------------------------------------ PPO core
+def test_gae_by_hand() -> None:
+    rewards = torch.tensor([[1.0], [2.0], [3.0]])
+    values = torch.full((3, 1), 0.5)
+    dones = torch.tensor([[False], [True], [False]])
+    adv, ret = compute_gae(rewards, values, dones, torch.tensor([1.0]), gamma=0.9, lam=0.8)
+    # t=2 bootstraps from last_value; t=1 ends its episode; t=0 chains into t=1
+    expected = torch.tensor([[0.95 + 0.9 * 0.8 * 1.5], [1.5], [3.0 + 0.9 - 0.5]])
+    assert torch.allclose(adv, expected)
+    assert torch.allclose(ret, expected + 0.5)
+
+
+def test_recurrence_blocks_equal_single_steps_and_starts_reset_the_state() -> None:
+    policy = tiny_policy().eval()
+    g = torch.Generator().manual_seed(1)
+    steps, envs = 7, 3
+    obs = random_obs(g, steps, envs)
+    starts = torch.zeros(steps, envs, dtype=torch.bool)
+    starts[0] = True
+    starts[4, 1] = True  # env 1 starts a new episode at step 4
+    state0 = torch.randn(envs, policy.config.hidden, generator=g)
+    with torch.no_grad():
+        logits, values, last = policy(obs, state0, starts)
+        state = state0
+        for t in range(steps):
+            lt, vt, state = policy({k: v[t:t + 1] for k, v in obs.items()}, state,
+                                   starts[t:t + 1])
+            assert torch.allclose(lt[0], logits[t], atol=1e-5)
+            assert torch.allclose(vt[0], values[t], atol=1e-5)
+        assert torch.allclose(state, last, atol=1e-5)
+        # from step 4 on, env 1 is a new episode: what came before cannot matter
+        other = {k: v.clone() for k, v in obs.items()}
+        other["rgb"][:4] = 255 - other["rgb"][:4]
+        logits2, _, _ = policy(other, torch.randn(envs, policy.config.hidden), starts)
+    assert torch.allclose(logits2[4:, 1], logits[4:, 1], atol=1e-5)
+    assert not torch.allclose(logits2[4:, 0], logits[4:, 0], atol=1e-5)
+
+
+def test_ppo_update_makes_the_rewarded_action_more_likely() -> None:
+    policy = tiny_policy(2)
+    opt = torch.optim.Adam(policy.parameters(), lr=3e-3)
+    cfg = PPOConfig(rollout_steps=8, epochs=4, minibatches=2, entropy_coef=0.0)
+    g = torch.Generator().manual_seed(5)
+    probe = random_obs(g, 1, 16)
+    starts = torch.ones(1, 16, dtype=torch.bool)
+
+    def p_good() -> float:
+        with torch.no_grad():
+            logits, _, _ = policy(probe, policy.initial_state(16), starts)
+        return float(torch.softmax(logits, -1)[..., 3].mean())
+
+    before = p_good()
+    for i in range(5):
+        buf = synthetic_buffer(8, 8, policy, seed=10 + i)
+        stats = ppo_update(policy, opt, buf, torch.zeros(8), cfg, DistInfo())
+    assert {"losses/policy", "losses/value", "losses/entropy", "losses/approx_kl"} <= set(stats)
+    assert before < 0.25 and p_good() > before + 0.2, (before, p_good())
+
+
+def test_invalid_steps_do_not_move_the_policy() -> None:
+    """The autoreset step (action ignored, reward 0) must not be learned from."""
+    policy = tiny_policy(3)
+    before = {k: v.clone() for k, v in policy.state_dict().items()}
+    buf = synthetic_buffer(4, 2, policy, seed=1)
+    buf.valid[:] = False
+    opt = torch.optim.SGD(policy.parameters(), lr=1.0)
+    ppo_update(policy, opt, buf, torch.zeros(2), PPOConfig(rollout_steps=4), DistInfo())
+    assert all(torch.equal(before[k], v) for k, v in policy.state_dict().items())
+
+
+# ------------------------------------------------------------------------------ DD-PPO
+WORLD = 2
+
+
+def _ddppo_buffer() -> tuple[ActiveRIRPolicy, RolloutBuffer]:
+    policy = tiny_policy(4)
+    buf = synthetic_buffer(5, 4, policy, seed=21)
+    buf.valid[1, 0] = buf.valid[3, 3] = False  # one invalid step in each rank's half
+    return policy, buf
+
+
+def _half(buf: RolloutBuffer, cols: slice) -> RolloutBuffer:
+    out = RolloutBuffer(buf.steps, 2, SPACE, buf.state0.shape[1])
+    for name in ("actions", "logp", "values", "rewards", "dones", "starts", "valid"):
+        setattr(out, name, getattr(buf, name)[:, cols].clone())
+    out.obs = {k: v[:, cols].clone() for k, v in buf.obs.items()}
+    out.state0 = buf.state0[cols].clone()
+    return out
+
+
+CFG = PPOConfig(rollout_steps=5, epochs=1, minibatches=1, max_grad_norm=1e6)
+
+
+def _ddppo_worker(rank: int, port: int, out: str) -> None:
+    torch.set_num_threads(1)
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
+                      WORLD_SIZE=str(WORLD), LOCAL_RANK=str(rank))
+    info = init_distributed("gloo")
+    try:
+        policy, buf = _ddppo_buffer()
+        mine = _half(buf, slice(2 * rank, 2 * rank + 2))
+        opt = torch.optim.SGD(policy.parameters(), lr=0.1)
+        ppo_update(policy, opt, mine, torch.zeros(2), CFG, info)
+        torch.save(policy.state_dict(), f"{out}.{rank}")
+    finally:
+        cleanup(info)
+
+
+def test_two_process_ddppo_update_equals_one_process_on_all_environments(tmp_path: Path
+                                                                          ) -> None:
+    torch.set_num_threads(1)
+    policy, buf = _ddppo_buffer()
+    opt = torch.optim.SGD(policy.parameters(), lr=0.1)
+    ppo_update(policy, opt, buf, torch.zeros(4), CFG, DistInfo())
+    out = str(tmp_path / "ddppo.pt")
+    mp.spawn(_ddppo_worker, args=(free_port(), out), nprocs=WORLD, join=True)
+    for rank in range(WORLD):
+        dist_state = torch.load(f"{out}.{rank}", weights_only=True)
+        for k, v in policy.state_dict().items():
+            assert torch.allclose(v, dist_state[k], atol=1e-5), (rank, k)
+
+
+# ------------------------------------------------------------------------------ training runs
+@pytest.fixture(scope="module")
+def policy_run(tiny_root, tmp_path_factory):
+    out = tmp_path_factory.mktemp("policy")
+    args = TrainPolicyArgs(preset="tiny", model="nearest", profile="tiny", root=str(tiny_root),
+                           out=str(out), updates=2, num_envs=2, rollout_steps=8,
+                           time_budget=10, sample_budget=3, val_every=1, val_episodes=2,
+                           val_split="test", threads=1, progress=False, seed=5)
+    return args, out, train_policy(args)
+
+
+def test_training_writes_checkpoints_config_and_validation(policy_run) -> None:
+    args, out, res = policy_run
+    assert res["update"] == 2 and not res["stopped_early"]
+    assert [h["update"] for h in res["history"]] == [1, 2]
+    assert all(0 < h["val_final_error"] < 1 and h["val_samples"] <= 3 for h in res["history"])
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["env"]["sample_budget"] == 3 and cfg["reward_model"] == "NearestEchoModel"
+    assert (out / "best.pt").exists() and (out / "last.pt").exists()
+    _, raw = load_policy(out / "last.pt")
+    assert raw["extra"]["update"] == 2
+
+
+def test_seeded_runs_agree_and_resume_continues(policy_run, tmp_path) -> None:
+    args, out, _ = policy_run
+    again = replace(args, out=str(tmp_path / "again"), val_episodes=0)
+    train_policy(again)
+    a, _ = load_policy(out / "last.pt")
+    b, _ = load_policy(tmp_path / "again" / "last.pt")
+    assert all(torch.equal(v, b.state_dict()[k]) for k, v in a.state_dict().items())
+    more = train_policy(replace(again, updates=3, resume=True))
+    assert more["update"] == 3
+    c, _ = load_policy(tmp_path / "again" / "last.pt")
+    assert not all(torch.equal(v, c.state_dict()[k]) for k, v in b.state_dict().items())
+
+
+def test_trained_policy_runs_as_a_rollout_agent(policy_run, tiny_root, tmp_path) -> None:
+    from activerir.agents import make_agent
+    from activerir.agents.rollout import run_rollouts
+    from activerir.env.environment import ActiveAcousticSamplingEnv
+
+    _, out, _ = policy_run
+    ckpt = str(out / "best.pt")
+    table = run_rollouts(ckpt, "test", 2, tmp_path / "roll", profile="tiny",
+                         data_root=tiny_root, time_budget=10, sample_budget=3, pictures=False)
+    assert f"policy-{out.name}" in table
+    summary = json.loads((tmp_path / "roll" / f"policy-{out.name}" / "summary.json").read_text())
+    assert len(summary["episodes"]) == 2 and summary["mean_final_error"] > 0
+    # single and batched calls of the same seeded agent agree
+    env = ActiveAcousticSamplingEnv("test", "tiny", data_root=tiny_root, time_budget=10)
+    obs, _ = env.reset(seed=0)
+    single = make_agent(ckpt, env.config, seed=1)
+    batched = make_agent(ckpt, env.config, seed=1)
+    a1 = single.act(obs)
+    a2 = batched.act({k: np.asarray(v)[None] for k, v in obs.items()})
+    assert isinstance(a1, int) and a2.shape == (1,) and a1 == int(a2[0])
+
+
+def test_bad_input(tiny_root, tmp_path) -> None:
+    with pytest.raises(ValueError, match="unknown reward 'acoustic'.*activerir, coverage"):
+        TrainPolicyArgs(reward="acoustic").env_config()
+    with pytest.raises(ValueError, match="unknown policy preset"):
+        PolicyConfig.preset_config("huge")
+    path = tmp_path / "p.pt"
+    save_policy(path, tiny_policy(), {"update": 0})
+    path.write_bytes(path.read_bytes()[:100])
+    with pytest.raises(StaleFileError):
+        load_policy(path)
+    from activerir.models import FSRIR, FSRIRConfig, save_checkpoint
+
+    save_checkpoint(tmp_path / "renderer.pt", FSRIR(FSRIRConfig.preset_config("tiny")))
+    with pytest.raises(StaleFileError, match="expected an 'activerir-policy-checkpoint'"):
+        load_policy(tmp_path / "renderer.pt")
+    with pytest.raises(ValueError, match="no such renderer"):
+        train_policy(TrainPolicyArgs(preset="tiny", profile="tiny", root=str(tiny_root),
+                                     model=str(tmp_path / "missing.pt"), progress=False,
+                                     out=str(tmp_path / "bad")))
