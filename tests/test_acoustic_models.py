@@ -81,6 +81,29 @@ def test_fsrir_cache_survives_buffers_refilled_in_place(scene, checkpoint) -> No
     assert np.allclose(fs.predict(buf, q), model.predict(other, q), rtol=1e-4, atol=1e-9)
 
 
+def test_fsrir_cache_serves_interleaved_episodes(scene, checkpoint) -> None:
+    """A vector env's episodes call the renderer in turn: each growing context must find its
+    own cached samples (only the new one goes through the CNNs) and predict as uncached."""
+    d, _ = scene
+    path, model = checkpoint
+    fs = FSRIRModel.load(path)
+    encoded: list[int] = []
+    inner = fs.model.encode_features
+
+    def counting(rgbd, echo):  # noqa: ANN001, ANN202
+        encoded.append(len(echo))
+        return inner(rgbd, echo)
+
+    fs.model.encode_features = counting  # type: ignore[method-assign]
+    q = Queries(d.eval_src[:4], d.eval_rcv[:4])
+    episodes = [[5, 30, 12, 70], [40, 2, 66, 9], [11, 23, 35, 47]]
+    for n in range(1, 5):
+        for order in episodes:
+            ctx = _context(scene, order[:n])
+            assert np.allclose(fs.predict(ctx, q), model.predict(ctx, q), rtol=1e-4, atol=1e-9)
+    assert encoded == [1] * 12  # every call encoded only its new sample
+
+
 def test_fsrir_bad_input(scene, checkpoint) -> None:
     d, _ = scene
     path, _ = checkpoint

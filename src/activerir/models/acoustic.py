@@ -17,6 +17,8 @@ Queries outside the scene can be refused: give the models the scene's floor boun
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -73,12 +75,17 @@ class FSRIRModel:
         bounds: optional scene floor bounds; queries outside raise ValueError.
     """
 
-    def __init__(self, model: FSRIR, bounds: Bounds | None = None) -> None:
+    def __init__(self, model: FSRIR, bounds: Bounds | None = None,
+                 cache_contexts: int = 64) -> None:
         self.model = model.eval()
         self.spec_profile = model.config.spec_profile
         self.bounds = bounds
-        # copies of the last context's samples (copies: a caller may refill its buffers in
-        # place) and their CNN features, for prefix reuse
+        # per recent context (keyed by its first sample): copies of its samples (copies: a
+        # caller may refill its buffers in place) and their CNN features, for prefix reuse.
+        # Several, so that the B episodes of a vector env, calling in turn, each hit theirs.
+        self.cache_contexts = max(1, cache_contexts)
+        self._cache: OrderedDict[bytes, tuple[list[tuple[np.ndarray, ...]],
+                                              dict[str, torch.Tensor]]] = OrderedDict()
         self._samples: list[tuple[np.ndarray, ...]] = []
         self._features: dict[str, torch.Tensor] | None = None
 
@@ -108,11 +115,20 @@ class FSRIRModel:
 
     def clear_cache(self) -> None:
         """Forget the cached context features (the next call encodes every sample)."""
+        self._cache.clear()
         self._samples, self._features = [], None
+
+    def _key(self, context: Context) -> bytes:
+        h = hashlib.blake2b(digest_size=16)
+        for a in self._sample(context, 0):
+            h.update(np.ascontiguousarray(a).tobytes())
+        return h.digest()
 
     def _context_features(self, context: Context) -> dict[str, torch.Tensor]:
         """CNN features (C, feat) per modality, computing only samples not cached."""
         cfg = self.model.config
+        key = self._key(context)
+        self._samples, self._features = self._cache.pop(key, ([], None))
         keep = self._shared_prefix(context)
         new = slice(keep, len(context))
         feats: dict[str, torch.Tensor] = {}
@@ -130,6 +146,9 @@ class FSRIRModel:
             tuple(np.array(a, copy=True) for a in self._sample(context, i))
             for i in range(keep, len(context))]
         self._features = feats
+        self._cache[key] = (self._samples, feats)
+        while len(self._cache) > self.cache_contexts:
+            self._cache.popitem(last=False)  # the least recently used context
         return feats
 
     def predict(self, context: Context, queries: Queries) -> np.ndarray:
