@@ -9,6 +9,7 @@ import numpy as np
 
 from activerir.data.scene_data import SceneData
 from activerir.env.acoustic_model import AcousticModel, Context
+from activerir.evaluation.agents_eval import EvalAgentsArgs, cmd_eval_agents
 from activerir.evaluation.renderer_eval import (
     EvalSettings,
     ModelFactory,
@@ -116,6 +117,8 @@ def cmd_eval_renderer(a: EvalRendererArgs) -> int:
 
 
 COMMANDS = {
+    "eval-agents": (EvalAgentsArgs, cmd_eval_agents,
+                    "run baselines and trained policies on seeded test episodes (Table I)", ()),
     "eval-renderer": (EvalRendererArgs, cmd_eval_renderer,
                       "evaluate acoustic models over context sizes", ()),
     "publish-weights": (PublishArgs, cmd_publish,

@@ -1,0 +1,197 @@
+"""``activerir eval-agents``: the paper's main comparison (Table I, Fig. 3) on our scenes.
+
+Every agent (the heuristic baselines and trained policies) runs the same seeded test episodes:
+``episodes_per_scene`` per scene, episode i seeded ``seed + i`` (start pose from the
+environment, the agent's own randomness from the same seed). The paper draws its test episodes
+in proportion to scene sizes; here every scene gets the same number, so small apartments and
+large houses weigh alike. For each episode the renderer (frozen, the reward's) predicts the
+scene's 60 evaluation queries from the samples collected so far, after every sample, which
+gives the final STFT L1 and the error-vs-time-step curve. Results: a JSON report, a markdown
+table (mean, standard error) and a plot of the curves.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from activerir.acoustics.spectrogram import stft_mag
+from activerir.agents import BASELINES, is_policy_path, make_agent
+from activerir.agents.rollout import agent_label
+from activerir.env.acoustic_model import AcousticModel, Context, Queries
+from activerir.env.config import EnvConfig
+from activerir.env.environment import ActiveAcousticSamplingEnv
+from activerir.env.rewards import empty_context_errors, query_errors
+from activerir.io import config_hash, write_json_atomic, write_text_atomic
+
+REPORT_FORMAT_VERSION = 1
+
+
+@dataclass(frozen=True)
+class EvalAgentsArgs:
+    """activerir eval-agents"""
+
+    agents: str = "all"  # baselines (all = every one) and policy .pt files, comma-separated
+    split: str = "test"  # split whose scenes the episodes run on
+    episodes_per_scene: int = 4  # seeded episodes per scene
+    model: str = "default"  # renderer: default (committed FS-RIR), nearest, or a .pt
+    profile: str = "cpu"  # dataset profile
+    root: str = "data"  # dataset root
+    time_budget: int = 200  # T
+    sample_budget: int = 20  # N
+    seed: int = 0  # seed of the first episode
+    num_scenes: int | None = None  # only the first N scenes of the split
+    out: str = "results/agents_test"  # writes OUT.json, OUT.md and OUT.png
+
+
+def prefix_errors(context: Context, model: AcousticModel, queries: Queries,
+                  gt_mag: np.ndarray) -> np.ndarray:
+    """(C + 1,) mean STFT L1 on ``queries`` given the first k samples, k = 0..C (k = 0: the
+    all-zero prediction, as the reward's L_0)."""
+    out = [float(empty_context_errors(gt_mag).mean())]
+    for k in range(1, len(context) + 1):
+        sub = Context(context.poses[:k], context.echo_mag[:k], context.rgb[:k],
+                      context.depth[:k])
+        pred = np.asarray(model.predict(sub, queries), np.float32)
+        out.append(float(query_errors(pred, gt_mag).mean()))
+    return np.asarray(out)
+
+
+def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int,
+                      scene_id: str, model: AcousticModel) -> dict[str, Any]:
+    """One seeded episode; its return, samples, explored area, collisions and error curve
+    (``curve[t]``: the error after t steps, t = 0..T)."""
+    agent = make_agent(agent_name, env.config, seed=seed)
+    obs, info = env.reset(seed=seed, options={"scene_id": scene_id})
+    ret, collisions, truncated = 0.0, 0, False
+    while not truncated:
+        obs, reward, _, truncated, info = env.step(agent.act(obs, info))
+        ret += reward
+        collisions += int(info["collision"])
+    scene = env.core.tables.scenes[env.core.scene[0]].scene
+    gt = stft_mag(scene.eval_wave, scene.spec_profile).numpy()
+    errs = prefix_errors(env.core.context_of(0), model, Queries(scene.eval_src, scene.eval_rcv),
+                         gt)
+    steps = np.asarray(info["context"]["step"], np.int64)  # action index of each sample
+    t = np.arange(env.config.time_budget + 1)
+    taken = np.searchsorted(np.sort(steps) + 1, t, side="right")  # samples after t steps
+    return {"seed": seed, "scene_id": scene_id, "return": ret, "samples": len(steps),
+            "explored_area": float(info["explored_area"]), "collisions": collisions,
+            "final_error": float(errs[-1]), "curve": errs[taken].tolist()}
+
+
+def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
+    from tqdm import tqdm
+
+    from activerir.data.build import load_split
+    from activerir.env.tables import build_env_tables
+    from activerir.training.policy import reward_model
+
+    names = []
+    for item in a.agents.split(","):
+        names += list(BASELINES) if item == "all" else [item]
+    for name in names:
+        if is_policy_path(name) and not Path(name).exists():
+            raise ValueError(f"agent {name!r}: no such policy checkpoint")
+        if not is_policy_path(name) and name not in BASELINES:
+            raise ValueError(f"agent {name!r}: expected one of {', '.join(BASELINES)}, all, or "
+                             "a policy checkpoint (.pt)")
+    if a.episodes_per_scene < 1:
+        raise ValueError(f"episodes_per_scene={a.episodes_per_scene}: expected at least 1")
+    scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
+    model = reward_model(a.model, scenes[0].spec_profile)
+    cfg = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget)
+    env = ActiveAcousticSamplingEnv(a.split, a.profile, scenes=scenes, acoustic_model=model,
+                                    config=cfg, tables=build_env_tables(scenes, cfg))
+    plan = [(a.seed + i, scenes[i % len(scenes)].scene_id)
+            for i in range(a.episodes_per_scene * len(scenes))]
+    report: dict[str, Any] = {
+        "format_version": REPORT_FORMAT_VERSION, "kind": "activerir-agents-eval",
+        "args": asdict(a), "config": asdict(cfg), "config_hash": config_hash(cfg),
+        "model": type(model).__name__, "agents": {}}
+    bar = tqdm(total=len(names) * len(plan), desc="eval-agents", disable=not progress)
+    t0 = time.perf_counter()
+    for name in names:
+        eps = []
+        for seed, sid in plan:
+            eps.append(run_agent_episode(env, name, seed, sid, model))
+            bar.update()
+        final = np.array([e["final_error"] for e in eps])
+        report["agents"][agent_label(name)] = {
+            "spec": name, "episodes": eps,
+            "final_error_mean": float(final.mean()),
+            "final_error_sem": float(final.std(ddof=1) / np.sqrt(len(final)))
+            if len(final) > 1 else 0.0,
+            "samples_mean": float(np.mean([e["samples"] for e in eps])),
+            "explored_area_mean": float(np.mean([e["explored_area"] for e in eps])),
+            "collisions_mean": float(np.mean([e["collisions"] for e in eps])),
+            "return_mean": float(np.mean([e["return"] for e in eps])),
+            "curve_mean": np.mean([e["curve"] for e in eps], axis=0).tolist()}
+    bar.close()
+    report["seconds"] = time.perf_counter() - t0
+    return report
+
+
+def agents_table(report: dict[str, Any]) -> str:
+    """Markdown: one row per agent, best final error first."""
+    rows = sorted(report["agents"].items(), key=lambda kv: kv[1]["final_error_mean"])
+    n = len(next(iter(report["agents"].values()))["episodes"]) if rows else 0
+    lines = [f"{n} episodes per agent on {report['args']['split']}, renderer "
+             f"{report['model']}, T={report['config']['time_budget']}, "
+             f"N={report['config']['sample_budget']}", "",
+             "| agent | final STFT L1 (1e-3) | ± s.e. | samples | explored m² | collisions "
+             "| return |", "|---|---|---|---|---|---|---|"]
+    for name, r in rows:
+        lines.append(f"| {name} | {r['final_error_mean'] * 1e3:.3f} | "
+                     f"{r['final_error_sem'] * 1e3:.3f} | {r['samples_mean']:.1f} | "
+                     f"{r['explored_area_mean']:.1f} | {r['collisions_mean']:.1f} | "
+                     f"{r['return_mean']:.0f} |")
+    return "\n".join(lines)
+
+
+def plot_curves(report: dict[str, Any], out: str | Path) -> Path:
+    """STFT L1 vs time step per agent (the paper's Fig. 3)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from activerir.io import atomic_path
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, r in report["agents"].items():
+        curve = np.asarray(r["curve_mean"]) * 1e3
+        ax.plot(np.arange(1, len(curve)), curve[1:], label=name)
+    ax.set_xlabel("time step")
+    ax.set_ylabel("STFT L1 (1e-3), evaluation queries")
+    ax.set_yscale("log")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"renderer: {report['model']}")
+    fig.tight_layout()
+    out = Path(out)
+    with atomic_path(out, suffix=".png") as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
+    plt.close(fig)
+    return out
+
+
+def cmd_eval_agents(a: EvalAgentsArgs) -> int:
+    try:
+        report = evaluate_agents(a)
+    except (FileNotFoundError, ValueError) as exc:
+        raise SystemExit(str(exc)) from None
+    out = Path(a.out)
+    write_json_atomic(out.with_suffix(".json"), report)
+    table = agents_table(report)
+    write_text_atomic(out.with_suffix(".md"), table + "\n")
+    plot_curves(report, out.with_suffix(".png"))
+    print(table)
+    print(f"wrote {out.with_suffix('.json')}, .md and .png")
+    print(json.dumps({k: v["final_error_mean"] for k, v in report["agents"].items()}))
+    return 0

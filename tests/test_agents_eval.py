@@ -1,0 +1,52 @@
+"""``activerir eval-agents`` on the tiny data: seeded episodes, error curves, table and plot."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from activerir.cli import main
+from activerir.evaluation.agents_eval import EvalAgentsArgs, evaluate_agents
+
+
+def _args(tiny_root, **kw) -> EvalAgentsArgs:
+    base = dict(agents="uniform,greedy", profile="tiny", root=str(tiny_root), model="nearest",
+                episodes_per_scene=2, time_budget=12, sample_budget=3)
+    return EvalAgentsArgs(**{**base, **kw})
+
+
+def test_curves_change_only_when_a_sample_is_taken(tiny_root) -> None:
+    rep = evaluate_agents(_args(tiny_root), progress=False)
+    uniform = rep["agents"]["uniform"]
+    assert len(uniform["episodes"]) == 2
+    for ep in uniform["episodes"]:
+        curve = np.asarray(ep["curve"])
+        assert len(curve) == 13 and curve[-1] == pytest.approx(ep["final_error"])
+        # uniform samples at steps 0, 4, 8 (every T / N = 4): known after steps 1, 5, 9
+        changes = np.flatnonzero(np.diff(curve) != 0) + 1
+        assert set(changes) <= {1, 5, 9} and ep["samples"] == 3
+    greedy = rep["agents"]["greedy"]["episodes"]
+    assert all(np.all(np.diff(e["curve"])[3:] == 0) for e in greedy)  # done after 3 steps
+    again = evaluate_agents(_args(tiny_root), progress=False)
+    assert again["agents"]["uniform"]["episodes"] == uniform["episodes"]  # seeded
+
+
+def test_command_writes_table_json_and_plot(tiny_root, tmp_path, capsys) -> None:
+    out = tmp_path / "res" / "agents"
+    assert main(["eval-agents", "--agents", "random", "--profile", "tiny", "--root",
+                 str(tiny_root), "--model", "nearest", "--episodes-per-scene", "1",
+                 "--time-budget", "8", "--sample-budget", "2", "--out", str(out)]) == 0
+    assert "| random |" in capsys.readouterr().out
+    rep = json.loads(out.with_suffix(".json").read_text())
+    assert rep["kind"] == "activerir-agents-eval" and "config_hash" in rep
+    assert out.with_suffix(".png").read_bytes()[:4] == b"\x89PNG"
+    assert "| agent |" in out.with_suffix(".md").read_text()
+
+
+def test_bad_agent_names_are_refused(tiny_root, tmp_path) -> None:
+    with pytest.raises(ValueError, match="agent 'smart'.*random"):
+        evaluate_agents(_args(tiny_root, agents="smart"), progress=False)
+    with pytest.raises(ValueError, match="no such policy checkpoint"):
+        evaluate_agents(_args(tiny_root, agents=str(tmp_path / "p.pt")), progress=False)
