@@ -421,20 +421,35 @@ def test_warm_start_from_a_checkpoint_without_query_geometry(tmp_path) -> None:
     from activerir.models.checkpoint import warm_start
 
     rng = np.random.default_rng(11)
-    old = tiny_model(3, query_geometry=False)
+    old = tiny_model(3, query_geometry=False, early_frames=0)
     path = tmp_path / "old.pt"
     save_checkpoint(path, old)
-    # the field is missing from checkpoints written before it existed: they load as trained
+    # the fields are missing from checkpoints written before they existed: they load as trained
     raw = torch.load(path, weights_only=True)
-    del raw["config"]["query_geometry"]
+    del raw["config"]["query_geometry"], raw["config"]["early_frames"]
     torch.save(raw, path)
-    assert not load_checkpoint(path).config.query_geometry
+    cfg = load_checkpoint(path).config
+    assert not cfg.query_geometry and cfg.early_frames == 0
 
-    new = tiny_model(4)  # query_geometry=True: the query projection reads more inputs
+    # query_geometry: the query projection reads more inputs; early_frames: a new head
+    new = tiny_model(4)
     ctx, q = make_context(rng, 5), make_queries(rng, 6)
     assert not np.allclose(new.predict(ctx, q), old.predict(ctx, q))
-    assert warm_start(new, path) == ["query_proj.weight"]
+    assert warm_start(new, path) == ["query_proj.weight", "spec_decoder.early.bias",
+                                     "spec_decoder.early.weight"]
     # new input columns start at zero: the same function as the checkpoint until trained
     assert np.allclose(new.predict(ctx, q), old.predict(ctx, q), atol=1e-6)
     with pytest.raises(ValueError, match="incompatible shapes.*d_model|cannot warm-start"):
         warm_start(tiny_model(0, d_model=16, n_heads=2), path)
+
+
+def test_early_frame_head_corrects_only_the_first_frames() -> None:
+    rng = np.random.default_rng(12)
+    model = tiny_model(5, early_frames=6)
+    ctx, q = make_context(rng, 3), make_queries(rng, 4)
+    before = model.predict(ctx, q)
+    with torch.no_grad():
+        model.spec_decoder.early.bias.fill_(0.5)  # x e^0.5 on the first 6 frames
+    after = model.predict(ctx, q)
+    assert np.allclose(after[..., :6], before[..., :6] * np.exp(0.5), rtol=1e-4)
+    assert np.array_equal(after[..., 6:], before[..., 6:])

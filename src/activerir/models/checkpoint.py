@@ -155,13 +155,18 @@ def warm_start(model: nn.Module, path: str | Path) -> list[str]:
     Tensors of equal shape are copied. A 2-D weight with the same rows and more columns (a
     linear layer that now reads extra input features, e.g. ``query_geometry``) gets the old
     weight in its leading columns and zeros in the new ones, so the warm-started model computes
-    exactly what the checkpoint did until training moves the new columns. Anything else that
-    differs raises ValueError naming the tensors. Returns the names of the widened tensors.
+    exactly what the checkpoint did until training moves the new columns. Parameters the
+    model declares no-ops at initialisation (:meth:`FSRIR.warm_start_additions`, e.g. the
+    zero-initialised early-frame head) may be missing and keep their initial zeros. Anything
+    else that differs raises ValueError naming the tensors. Returns the names of the widened
+    and the added tensors.
     """
     raw = read_checkpoint(path)
     old = raw["state_dict"]
-    new = _bare(model).state_dict()
-    missing = sorted(set(new) - set(old))
+    bare = _bare(model)
+    new = bare.state_dict()
+    added = sorted((set(new) - set(old)) & bare.warm_start_additions())
+    missing = sorted(set(new) - set(old) - set(added))
     unexpected = sorted(set(old) - set(new))
     mismatched, widened = [], []
     for name, t in new.items():
@@ -177,13 +182,15 @@ def warm_start(model: nn.Module, path: str | Path) -> list[str]:
                          f"{unexpected}, incompatible shapes {mismatched}")
     with torch.no_grad():
         for name, t in new.items():
+            if name in added:
+                continue
             o = old[name].to(t.dtype)
             if name in widened:
                 t.zero_()
                 t[:, : o.shape[1]] = o
             else:
                 t.copy_(o)
-    return widened
+    return widened + added
 
 
 def resume(path: str | Path, make_optimizer: Any, *, spec_profile: str | None = None,

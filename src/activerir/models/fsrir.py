@@ -91,6 +91,11 @@ class FSRIRConfig:
     dec_out_upsample: int = 4
     """r: the last convolution is a sub-pixel one (Shi et al. 2016) upsampling x r; 1 = plain.
     On CPUs a x4 sub-pixel convolution costs a fraction of two more transposed convolutions"""
+    early_frames: int = 8
+    """a linear head adds a correction to the first this many frames of the log magnitude
+    (0: none). The transposed convolutions start from a grid a few cells wide, too coarse in
+    time for the sharp onset of the direct sound that DRR measures; the head is zero at
+    initialisation, so a checkpoint without it warm-starts unchanged. Not in FS-RIR"""
     out_bias_init: float = -6.0
     """initial output log magnitude (about a typical RIR bin's), so training starts near data"""
 
@@ -122,7 +127,8 @@ class FSRIRConfig:
                           n_heads=8, enc_layers=6, dec_layers=6, ffn=2048, dropout=0.1,
                           pose_freqs=(1.0, 0.1, 0.01, 0.001), heading_harmonics=4,
                           dec_start=(4, 4), dec_channels=(64, 64, 64, 32, 32, 16, 16),
-                          dec_out_kernel=3, dec_out_upsample=1, query_geometry=False),
+                          dec_out_kernel=3, dec_out_upsample=1, query_geometry=False,
+                          early_frames=0),
             "tiny": dict(image_size=32, enc_widths=(8, 16), enc_blocks=(1, 1), enc_stem_kernel=3,
                          d_model=32, n_heads=2, enc_layers=1, dec_layers=1, ffn=64,
                          dec_channels=(16, 8, 8)),
@@ -175,6 +181,12 @@ class SpecDecoder(nn.Module):
         if self.grid[0] < self.n_freq:
             raise ValueError(f"decoder grid {self.grid} has fewer than {self.n_freq} frequency "
                              "rows: enlarge dec_start or add a dec_channels entry")
+        self.n_early = min(cfg.early_frames, self.n_frames)
+        self.early = None
+        if self.n_early:
+            self.early = nn.Linear(cfg.d_model, 2 * self.n_freq * self.n_early)
+            nn.init.zeros_(self.early.weight)
+            nn.init.zeros_(self.early.bias)
 
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
         n, r = tokens.shape[0], self.r
@@ -191,7 +203,11 @@ class SpecDecoder(nn.Module):
         h = h.reshape(n, 2, f * r, keep_t * r)[:, :, : self.n_freq, : self.n_frames]
         if h.shape[-1] < self.n_frames:  # the paper's 256-wide grid is 3 frames short of 259
             h = F.pad(h, (0, self.n_frames - h.shape[-1], 0, 0), mode="replicate")
-        return h.contiguous()  # (N, 2, F, T)
+        h = h.contiguous()  # (N, 2, F, T)
+        if self.early is not None:
+            e = self.n_early
+            h[..., :e] += self.early(tokens).view(n, 2, self.n_freq, e)
+        return h
 
 
 class FSRIR(nn.Module):
@@ -224,6 +240,13 @@ class FSRIR(nn.Module):
                                              norm=nn.LayerNorm(cfg.d_model))
         self.spec_decoder = SpecDecoder(cfg)
         self.to(memory_format=torch.channels_last)  # conv weights; CPU convs are 2-4x faster
+
+    def warm_start_additions(self) -> set[str]:
+        """Parameters that are no-ops at initialisation (zero-initialised additive heads): a
+        checkpoint that lacks them can warm-start this model unchanged."""
+        if self.spec_decoder.early is None:
+            return set()
+        return {"spec_decoder.early.weight", "spec_decoder.early.bias"}
 
     # ----------------------------------------------------------------------------- training API
     def forward(self, ctx_rgbd: torch.Tensor | None, ctx_echo: torch.Tensor,
@@ -402,7 +425,7 @@ def check_profile(config: FSRIRConfig, spec_profile: str) -> None:
 
 
 #: Fields added after checkpoints were written, with the value that reproduces those checkpoints.
-_LEGACY_DEFAULTS = {"query_geometry": False}
+_LEGACY_DEFAULTS = {"query_geometry": False, "early_frames": 0}
 
 
 def config_from_dict(d: dict) -> FSRIRConfig:
