@@ -263,3 +263,14 @@ def test_bad_input(tiny_root, tmp_path) -> None:
         train_policy(TrainPolicyArgs(preset="tiny", profile="tiny", root=str(tiny_root),
                                      model=str(tmp_path / "missing.pt"), progress=False,
                                      out=str(tmp_path / "bad")))
+
+
+def test_policy_benchmark_reports_rates(tiny_root, monkeypatch) -> None:
+    from activerir.training.bench import bench_policy
+
+    monkeypatch.setenv("ACTIVERIR_DATA_ROOT", str(tiny_root))
+    monkeypatch.setenv("ACTIVERIR_DATA_PROFILE", "tiny")
+    r = bench_policy(preset="tiny", num_envs=2, steps=4, threads=1)
+    assert r["rollout_steps_per_s_nearest"] > 0 and r["update_ms"] > 0
+    assert r["train_steps_per_s"] > 0 and r["matmul512_ms"] > 0
+    assert r["train_reward_model"] == "fsrir"  # the committed weights are in the repo

@@ -1,5 +1,5 @@
-"""``activerir bench {sim,env,renderer}``: speed benchmarks. Each prints one JSON object as its
-last line, with ratios against a reference measured in the same run."""
+"""``activerir bench {sim,env,renderer,policy}``: speed benchmarks. Each prints one JSON object
+as its last line, with ratios against a reference measured in the same run."""
 
 from __future__ import annotations
 
@@ -17,7 +17,7 @@ import numpy as np
 class BenchArgs:
     """activerir bench"""
 
-    target: str  # what to measure: sim, env or renderer
+    target: str  # what to measure: sim, env, renderer or policy
     pairs: int = 40  # sim: source/receiver pairs timed through engine and wrapper
     frames: int = 256  # sim: RGB-D frames timed
     scenes: int = 12  # sim: default scenes timed for scene_generate_s
@@ -138,8 +138,14 @@ def cmd_bench(a: BenchArgs) -> int:
 
         result = bench_renderer()
         result["machine"] = machine()
+    elif a.target == "policy":
+        from activerir.training.bench import bench_policy
+
+        result = bench_policy()
+        result["machine"] = machine()
     else:
-        raise SystemExit(f"unknown bench target {a.target!r}; expected sim, env or renderer")
+        raise SystemExit(f"unknown bench target {a.target!r}; expected sim, env, renderer or "
+                         "policy")
     print(json.dumps(result, sort_keys=True))
     return 0
 
