@@ -78,3 +78,14 @@ def test_unknown_model_is_refused_with_the_choices(tiny_root):
     with pytest.raises(SystemExit, match="nearest, mean"):
         main(["eval-renderer", "--model", "no-such.pt", "--profile", "tiny",
               "--root", str(tiny_root), "--split", "test"])
+
+
+def test_noise_floor_covers_every_metric(tiny_data):
+    from activerir.evaluation.renderer_eval import noise_floor, noise_floor_metrics
+
+    d = tiny_data["test"][0]
+    fm = noise_floor_metrics(d)
+    assert set(fm) == {"stft_l1", "rt60_error_s", "drr_error_db", "c50_error_db"}
+    # the second render scored as a prediction is exactly the STFT noise floor
+    assert fm["stft_l1"] == pytest.approx(noise_floor(d), rel=1e-5)
+    assert 0 < fm["drr_error_db"] < 20 and 0 < fm["c50_error_db"] < 20

@@ -70,6 +70,13 @@ def noise_floor(d: SceneData) -> float:
     return float(stft_l1(a, b).mean())
 
 
+def noise_floor_metrics(d: SceneData) -> dict[str, float]:
+    """The engine's noise floor for every metric: a second render of the evaluation queries
+    scored as a prediction (its magnitude with the first render's phase, as renderers are)."""
+    errs = score(stft_mag(d.noise_wave.astype(np.float32), d.spec_profile).numpy(), d)
+    return {k: float(np.nanmean(v)) for k, v in errs.items()}
+
+
 @dataclass(frozen=True)
 class EvalSettings:
     context_sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80)
@@ -86,6 +93,8 @@ def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSetti
     per_size: dict[int, dict[str, list[float]]] = {}
     per_scene: dict[str, dict[int, float]] = {}
     floors = {d.scene_id: noise_floor(d) for d in scenes}
+    floor_metrics = ({d.scene_id: noise_floor_metrics(d) for d in scenes}
+                     if settings.waveform_metrics else {})
     total = len(scenes) * len(settings.context_sizes) * settings.contexts_per_scene
     bar = tqdm(total=total, desc=f"eval {name}", disable=not progress)
     t0 = time.perf_counter()
@@ -122,7 +131,10 @@ def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSetti
         "model": name, "scenes": [d.scene_id for d in scenes],
         "settings": settings.__dict__,
         "noise_floor_stft_l1": float(statistics.mean(floors.values())),
-        "noise_floor_per_scene": floors, "rows": rows, "per_scene": per_scene,
+        "noise_floor_per_scene": floors,
+        "noise_floor_metrics": {k: float(np.mean([m[k] for m in floor_metrics.values()]))
+                                for k in next(iter(floor_metrics.values()), {})},
+        "rows": rows, "per_scene": per_scene,
         "seconds": time.perf_counter() - t0,
     }
 
@@ -145,6 +157,11 @@ def markdown_table(reports: list[dict[str, object]]) -> str:
                          f"{f('drr_error_db', nd=2)} | {f('c50_error_db', nd=2)} |")
     floor = reports[0]["noise_floor_stft_l1"] if reports else float("nan")
     lines.append(f"\nengine noise floor (STFT L1 between two renders): {floor * 1e3:.2f} e-3")
+    fm = reports[0].get("noise_floor_metrics", {}) if reports else {}
+    if fm:
+        lines.append(f"engine noise floor of the other metrics (a second render scored as a "
+                     f"prediction): RT60 {fm['rt60_error_s']:.3f} s, DRR "
+                     f"{fm['drr_error_db']:.2f} dB, C50 {fm['c50_error_db']:.2f} dB")
     return "\n".join(lines)
 
 

@@ -135,7 +135,7 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
             widened = warm_start(model, a.init_from)
             if info.is_main:
                 print(f"warm start from {a.init_from}" +
-                      (f" (new input columns start at 0 in {', '.join(widened)})"
+                      (f" (zero-initialised or widened with zero columns: {', '.join(widened)})"
                        if widened else ""))
         model.to(device)
         opt = make_opt(model.parameters())
