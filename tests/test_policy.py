@@ -274,3 +274,30 @@ def test_policy_benchmark_reports_rates(tiny_root, monkeypatch) -> None:
     assert r["rollout_steps_per_s_nearest"] > 0 and r["update_ms"] > 0
     assert r["train_steps_per_s"] > 0 and r["matmul512_ms"] > 0
     assert r["train_reward_model"] == "fsrir"  # the committed weights are in the repo
+
+
+def test_publish_policy_writes_weights_and_a_card(policy_run, tiny_root, tmp_path) -> None:
+    from activerir.evaluation.agents_eval import EvalAgentsArgs, evaluate_agents
+    from activerir.evaluation.weights import PublishPolicyArgs, publish_policy
+    from activerir.io import write_json_atomic
+
+    _, out, _ = policy_run
+    ckpt = str(out / "best.pt")
+    rep = evaluate_agents(EvalAgentsArgs(agents=f"random,{ckpt}", profile="tiny",
+                                         root=str(tiny_root), model="nearest",
+                                         episodes_per_scene=1, time_budget=10,
+                                         sample_budget=3), progress=False)
+    write_json_atomic(tmp_path / "agents.json", rep)
+    card = publish_policy(PublishPolicyArgs(checkpoint=ckpt, eval_json=str(tmp_path /
+                                                                           "agents.json"),
+                                            out=str(tmp_path / "w" / "policy-tiny.pt")))
+    assert set(card["evaluation"]["scores"]) == {"random", f"policy-{out.name}"}
+    assert "(this policy)" in (tmp_path / "w" / "policy-tiny.card.md").read_text()
+    policy, raw = load_policy(tmp_path / "w" / "policy-tiny.pt")
+    assert raw["optimizer"] is None and policy.config.preset == "tiny"
+    other = tmp_path / "other.pt"  # a policy the report did not evaluate
+    other.write_bytes((out / "last.pt").read_bytes())
+    with pytest.raises(ValueError, match="has no episodes of policy-other"):
+        publish_policy(PublishPolicyArgs(checkpoint=str(other),
+                                         eval_json=str(tmp_path / "agents.json"),
+                                         out=str(tmp_path / "w2" / "p.pt")))

@@ -71,15 +71,18 @@ def _rollouts(test: list, out: Path) -> dict[str, object]:
     from activerir.agents.cli import acoustic_model
     from activerir.agents.rollout import run_rollouts
     from activerir.env.config import EnvConfig
-    from activerir.models.pretrained import default_weights
+    from activerir.models.pretrained import default_policy, default_weights
 
     spec = "default" if default_weights() is not None else "nearest"
     model = acoustic_model(spec, test[0].spec_profile)
     config = EnvConfig(time_budget=60, sample_budget=10)
+    agents = list(BASELINES)
+    policy = default_policy()
+    if policy is not None:  # the committed ActiveRIR policy runs beside the baselines
+        agents.append(str(policy))
     tables = {}
-    for name in BASELINES:
+    for name in agents:
         tables[name] = run_rollouts(name, "test", 1, out / "rollouts", scenes=test,
                                     config=config, model=model, seed=0)
     print("\n\n".join(tables.values()))
-    return {"acoustic_model": spec, "folder": str(out / "rollouts"),
-            "agents": list(BASELINES)}
+    return {"acoustic_model": spec, "folder": str(out / "rollouts"), "agents": agents}

@@ -31,8 +31,10 @@ class PolicyAgent:
     @classmethod
     def load(cls, path: str | Path, seed: int | None = None, deterministic: bool = False
              ) -> PolicyAgent:
+        from activerir.agents.rollout import agent_label
+
         policy, _ = load_policy(path)
-        return cls(policy, seed, deterministic, name=f"policy-{Path(path).parent.name}")
+        return cls(policy, seed, deterministic, name=agent_label(str(path)))
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None
             ) -> int | np.ndarray:

@@ -41,10 +41,14 @@ def eval_error(core: EpisodeBatch, row: int, model: AcousticModel) -> float:
 
 
 def agent_label(agent_name: str) -> str:
-    """The name an agent's results go under: the baseline's, or ``policy-<run folder>``."""
-    if is_policy_path(agent_name):
-        return f"policy-{Path(agent_name).resolve().parent.name}"
-    return agent_name
+    """The name an agent's results go under: the baseline's; for a policy checkpoint
+    ``policy-<run folder>`` (``best.pt`` / ``last.pt`` of a run) or the file's stem."""
+    if not is_policy_path(agent_name):
+        return agent_name
+    path = Path(agent_name).resolve()
+    if path.stem in ("best", "last"):
+        return f"policy-{path.parent.name}"
+    return path.stem if path.stem.startswith("policy") else f"policy-{path.stem}"
 
 
 def run_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int,

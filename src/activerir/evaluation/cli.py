@@ -17,7 +17,12 @@ from activerir.evaluation.renderer_eval import (
     markdown_table,
     plot_reports,
 )
-from activerir.evaluation.weights import PublishArgs, cmd_publish
+from activerir.evaluation.weights import (
+    PublishArgs,
+    PublishPolicyArgs,
+    cmd_publish,
+    cmd_publish_policy,
+)
 from activerir.io import write_json_atomic
 
 BUILTIN_MODELS = ("default", "nearest", "mean", "naf-context", "naf-dense")
@@ -123,4 +128,6 @@ COMMANDS = {
                       "evaluate acoustic models over context sizes", ()),
     "publish-weights": (PublishArgs, cmd_publish,
                         "package a trained FS-RIR checkpoint with its card", ()),
+    "publish-policy": (PublishPolicyArgs, cmd_publish_policy,
+                       "package a trained policy checkpoint with its card", ()),
 }

@@ -102,10 +102,91 @@ def publish(a: PublishArgs) -> dict[str, object]:
     return card
 
 
-__all__ = ["DEFAULT_WEIGHTS", "PublishArgs", "cmd_publish", "default_weights", "publish"]
+__all__ = ["DEFAULT_WEIGHTS", "PublishArgs", "PublishPolicyArgs", "cmd_publish",
+           "cmd_publish_policy", "default_weights", "publish", "publish_policy"]
 
 
 def cmd_publish(a: PublishArgs) -> int:
     card = publish(a)
+    print(json.dumps({"weights": a.out, "bytes": card["bytes"]}))
+    return 0
+
+
+@dataclass(frozen=True)
+class PublishPolicyArgs:
+    """activerir publish-policy"""
+
+    checkpoint: str = "runs/policy-cpu/best.pt"  # trained policy (train-policy's best.pt)
+    eval_json: str = "results/agents_test.json"  # eval-agents report that includes it
+    out: str = "src/activerir/assets/weights/policy-cpu.pt"  # published weights (card beside)
+    note: str = ""  # free text for the card
+
+
+def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
+    """Write the policy without its optimizer state, and a card: how it was trained (the
+    run's resolved config), its validation history, and every agent's score in the report."""
+    from activerir.agents.rollout import agent_label
+    from activerir.models.policy import load_policy, save_policy
+
+    ckpt = Path(a.checkpoint)
+    policy, raw = load_policy(ckpt)
+    run_cfg = json.loads((ckpt.parent / "config.json").read_text()) if \
+        (ckpt.parent / "config.json").exists() else {}
+    report = json.loads(Path(a.eval_json).read_text())
+    if report.get("kind") != "activerir-agents-eval":
+        raise ValueError(f"{a.eval_json}: not an eval-agents report (kind "
+                         f"{report.get('kind')!r})")
+    label = agent_label(str(ckpt))
+    if label not in report["agents"]:
+        raise ValueError(f"{a.eval_json} has no episodes of {label} (agents: "
+                         f"{', '.join(report['agents'])}); run eval-agents with "
+                         f"--agents all,{ckpt}")
+    out = Path(a.out)
+    save_policy(out, policy, raw["extra"])
+    size = out.stat().st_size
+    if size > MAX_BYTES:
+        out.unlink()
+        raise ValueError(f"{ckpt}: {size / 2**20:.1f} MiB is over the "
+                         f"{MAX_BYTES / 2**20:.0f} MiB limit; publish a smaller preset")
+    args = raw["extra"].get("args", run_cfg.get("args", {}))
+    command = "activerir train-policy " + " ".join(
+        f"--{k.replace('_', '-')} {v}" for k, v in sorted(args.items())
+        if not isinstance(v, bool) and v is not None)
+    scores = {name: {k: r[k] for k in ("final_error_mean", "final_error_sem", "samples_mean",
+                                       "explored_area_mean")}
+              for name, r in report["agents"].items()}
+    card = {"weights": out.name, "bytes": size, "update": raw["extra"].get("update"),
+            "policy": raw["config"], "config_hash": raw["config_hash"],
+            "trained_with": command, "train_args": args, "env": raw["extra"].get("env"),
+            "reward_model": run_cfg.get("reward_model"),
+            "best_val_final_error": raw["extra"].get("best_val"),
+            "history": raw["extra"].get("history", []),
+            "evaluation": {"report": a.eval_json, "agent": label, "scores": scores,
+                           "episodes": len(report["agents"][label]["episodes"]),
+                           "split": report["args"]["split"], "renderer": report["model"]},
+            "published": time.strftime("%Y-%m-%d"), "note": a.note}
+    write_json_atomic(out.with_suffix(".card.json"), card)
+    n = card["evaluation"]["episodes"]
+    lines = [f"# {out.name}: the {raw['config'].get('preset', '?')}-preset ActiveRIR policy", "",
+             f"- trained with: `{command}`",
+             f"- {card['update']} PPO updates, reward renderer {card['reward_model']}, best "
+             f"validation final STFT L1 {card['best_val_final_error']}",
+             f"- {size / 2**20:.1f} MiB", *([f"- {a.note}"] if a.note else []), "",
+             f"## Scores ({n} {card['evaluation']['split']} episodes per agent, "
+             f"`{a.eval_json}`)", "",
+             "| agent | final STFT L1 (1e-3) | ± s.e. | samples | explored m² |",
+             "|---|---|---|---|---|"]
+    for name, r in sorted(scores.items(), key=lambda kv: kv[1]["final_error_mean"]):
+        mark = " (this policy)" if name == label else ""
+        lines.append(f"| {name}{mark} | {r['final_error_mean'] * 1e3:.3f} | "
+                     f"{r['final_error_sem'] * 1e3:.3f} | {r['samples_mean']:.1f} | "
+                     f"{r['explored_area_mean']:.1f} |")
+    with atomic_path(out.with_suffix(".card.md"), suffix=".md") as tmp:
+        Path(tmp).write_text("\n".join(lines) + "\n")
+    return card
+
+
+def cmd_publish_policy(a: PublishPolicyArgs) -> int:
+    card = publish_policy(a)
     print(json.dumps({"weights": a.out, "bytes": card["bytes"]}))
     return 0

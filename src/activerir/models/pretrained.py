@@ -7,6 +7,13 @@ from pathlib import Path
 ASSETS = Path(__file__).resolve().parents[1] / "assets" / "weights"
 #: the cpu-preset FS-RIR trained on the default dataset, with its card beside it
 DEFAULT_WEIGHTS = ASSETS / "fsrir-cpu.pt"
+#: the cpu-preset ActiveRIR policy trained against it (``activerir publish-policy``)
+DEFAULT_POLICY = ASSETS / "policy-cpu.pt"
+
+
+def default_policy() -> Path | None:
+    """The committed cpu-preset sampling policy, or None if this checkout has none."""
+    return DEFAULT_POLICY if DEFAULT_POLICY.exists() else None
 
 
 def default_weights() -> Path | None:
