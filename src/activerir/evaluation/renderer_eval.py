@@ -74,7 +74,14 @@ def noise_floor_metrics(d: SceneData) -> dict[str, float]:
     """The engine's noise floor for every metric: a second render of the evaluation queries
     scored as a prediction (its magnitude with the first render's phase, as renderers are)."""
     errs = score(stft_mag(d.noise_wave.astype(np.float32), d.spec_profile).numpy(), d)
-    return {k: float(np.nanmean(v)) for k, v in errs.items()}
+    return {k: _finite_mean(v) for k, v in errs.items()}
+
+
+def _finite_mean(v: np.ndarray) -> float:
+    """Mean over the finite entries (RT60 fits fail on some RIRs); nan if none is."""
+    v = np.asarray(v, dtype=float)
+    ok = np.isfinite(v)
+    return float(v[ok].mean()) if ok.any() else float("nan")
 
 
 @dataclass(frozen=True)
@@ -132,7 +139,7 @@ def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSetti
         "settings": settings.__dict__,
         "noise_floor_stft_l1": float(statistics.mean(floors.values())),
         "noise_floor_per_scene": floors,
-        "noise_floor_metrics": {k: float(np.mean([m[k] for m in floor_metrics.values()]))
+        "noise_floor_metrics": {k: _finite_mean(np.array([m[k] for m in floor_metrics.values()]))
                                 for k in next(iter(floor_metrics.values()), {})},
         "rows": rows, "per_scene": per_scene,
         "seconds": time.perf_counter() - t0,
