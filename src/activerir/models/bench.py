@@ -11,6 +11,8 @@
   run, so a loaded machine shows in both; ``mean_echo_predict_ms``: the mean-echo baseline;
 - ``train_samples_per_s``: training datapoints (20 context samples, 60 queries each) per second
   with forward + backward + Adam at ``batch``;
+- ``naf_fit_s_ctx20``: wall seconds to fit the cpu-preset NAF on the 20 echoes (its default
+  steps; ``naf_fit_cpu_s`` the process CPU time);
 - ``params`` and the 1-minute load average at start and end (the machine may be shared).
 """
 
@@ -121,6 +123,14 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
             opt.step()
 
         train = _timed(step, train_steps, warmup=1)
+
+        # NAF (cpu preset) fitted on the 20-sample context's echoes: Fig. 4 (left)'s unit of work
+        from activerir.models.naf import NAFConfig, fit_naf
+
+        naf_cfg = NAFConfig.preset_config("cpu", spec_profile=cfg.spec_profile)
+        t0, c0 = time.perf_counter(), time.process_time()
+        fit_naf(ctx.poses[:, :2], ctx.poses, ctx.echo_mag, (0.0, 0.0, 8.0, 8.0), naf_cfg)
+        naf_wall, naf_cpu = time.perf_counter() - t0, time.process_time() - c0
         load_end = os.getloadavg()[0]
         return {
             "preset": preset,
@@ -137,6 +147,9 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
             "train_batch": batch,
             "train_step_ms": round(train["median"], 1),
             "train_samples_per_s": round(batch / (train["median"] / 1e3), 2),
+            "naf_fit_s_ctx20": round(naf_wall, 1),
+            "naf_fit_cpu_s": round(naf_cpu, 1),
+            "naf_fit_steps": naf_cfg.steps,
             "load_avg_1min_start": round(load, 2),
             "load_avg_1min_end": round(load_end, 2),
         }
