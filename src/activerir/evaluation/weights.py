@@ -30,6 +30,16 @@ class PublishArgs:
     note: str = ""  # free text for the card (e.g. the machine and wall time of the training)
 
 
+def _checked_size(out: Path, ckpt: Path) -> int:
+    """Bytes of the published file; removes it and raises ValueError if over the limit."""
+    size = out.stat().st_size
+    if size > MAX_BYTES:
+        out.unlink()
+        raise ValueError(f"{ckpt}: {size / 2**20:.1f} MiB published is over the "
+                         f"{MAX_BYTES / 2**20:.0f} MiB limit; publish a smaller preset")
+    return size
+
+
 def _row(report: dict, size: int) -> dict:
     for r in report["rows"]:
         if r["context_size"] == size:
@@ -55,11 +65,7 @@ def publish(a: PublishArgs) -> dict[str, object]:
     out.parent.mkdir(parents=True, exist_ok=True)
     with atomic_path(out, suffix=".pt") as tmp:
         torch.save(raw, tmp)
-    size = out.stat().st_size
-    if size > MAX_BYTES:
-        out.unlink()
-        raise ValueError(f"{ckpt}: {size / 2**20:.1f} MiB published is over the "
-                         f"{MAX_BYTES / 2**20:.0f} MiB limit; publish a smaller preset")
+    size = _checked_size(out, ckpt)
     args = raw["extra"].get("args", run_cfg.get("args", {}))
     command = "activerir train-renderer " + " ".join(
         f"--{k.replace('_', '-')} {v}" for k, v in sorted(args.items())
@@ -143,11 +149,7 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
                          f"--agents all,{ckpt}")
     out = Path(a.out)
     save_policy(out, policy, raw["extra"])
-    size = out.stat().st_size
-    if size > MAX_BYTES:
-        out.unlink()
-        raise ValueError(f"{ckpt}: {size / 2**20:.1f} MiB is over the "
-                         f"{MAX_BYTES / 2**20:.0f} MiB limit; publish a smaller preset")
+    size = _checked_size(out, ckpt)
     args = raw["extra"].get("args", run_cfg.get("args", {}))
     command = "activerir train-policy " + " ".join(
         f"--{k.replace('_', '-')} {v}" for k, v in sorted(args.items())

@@ -96,21 +96,30 @@ class Checkpoint:
         check_profile(self.model.config, spec_profile)
 
 
-def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """The raw checkpoint dict, after checking kind and format version."""
+def read_versioned(path: str | Path, kind: str, version: int, what: str = "checkpoint",
+                   map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """A ``torch.save`` dict of the given ``kind`` and format ``version`` (loaded with
+    ``weights_only``); FileNotFoundError if missing, StaleFileError if unreadable, of another
+    kind or of another format version."""
     if not Path(path).exists():
-        raise FileNotFoundError(path)
+        raise FileNotFoundError(f"{path}: no such {what}")
     try:
         raw = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as exc:  # torch raises several types for truncated or foreign files
-        raise StaleFileError(f"{path}: unreadable checkpoint ({exc})") from exc
-    if not isinstance(raw, dict) or raw.get("kind") != CHECKPOINT_KIND:
-        kind = raw.get("kind") if isinstance(raw, dict) else type(raw).__name__
-        raise StaleFileError(f"{path}: holds {kind!r}, expected an {CHECKPOINT_KIND!r}")
-    if raw.get("format_version") != CHECKPOINT_FORMAT_VERSION:
-        raise StaleFileError(f"{path}: checkpoint format {raw.get('format_version')}, this "
-                             f"version of activerir reads {CHECKPOINT_FORMAT_VERSION}")
+        raise StaleFileError(f"{path}: unreadable {what} ({exc})") from exc
+    if not isinstance(raw, dict) or raw.get("kind") != kind:
+        got = raw.get("kind") if isinstance(raw, dict) else type(raw).__name__
+        raise StaleFileError(f"{path}: holds {got!r}, expected an {kind!r}")
+    if raw.get("format_version") != version:
+        raise StaleFileError(f"{path}: {what} format {raw.get('format_version')}, this version "
+                             f"of activerir reads {version}")
     return raw
+
+
+def read_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
+    """The raw FS-RIR checkpoint dict, after checking kind and format version."""
+    return read_versioned(path, CHECKPOINT_KIND, CHECKPOINT_FORMAT_VERSION, "checkpoint",
+                          map_location)
 
 
 def check_preset(config: FSRIRConfig, preset: str, path: str | Path = "") -> None:

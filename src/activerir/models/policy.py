@@ -193,20 +193,9 @@ def save_policy(path: str | Path, policy: ActiveRIRPolicy, extra: dict[str, Any]
 def load_policy(path: str | Path) -> tuple[ActiveRIRPolicy, dict[str, Any]]:
     """(policy in eval mode, the raw checkpoint dict); StaleFileError for a corrupt file, one
     of another kind or format version."""
-    from activerir.io import StaleFileError
+    from activerir.models.checkpoint import read_versioned
 
-    if not Path(path).exists():
-        raise FileNotFoundError(f"{path}: no such policy checkpoint")
-    try:
-        raw = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for truncated or foreign files
-        raise StaleFileError(f"{path}: unreadable policy checkpoint ({exc})") from exc
-    if not isinstance(raw, dict) or raw.get("kind") != POLICY_KIND:
-        kind = raw.get("kind") if isinstance(raw, dict) else type(raw).__name__
-        raise StaleFileError(f"{path}: holds {kind!r}, expected an {POLICY_KIND!r}")
-    if raw.get("format_version") != POLICY_FORMAT_VERSION:
-        raise StaleFileError(f"{path}: policy format {raw.get('format_version')}, this version "
-                             f"of activerir reads {POLICY_FORMAT_VERSION}")
+    raw = read_versioned(path, POLICY_KIND, POLICY_FORMAT_VERSION, "policy checkpoint")
     policy = ActiveRIRPolicy(policy_config_from_dict(raw["config"]))
     policy.load_state_dict(raw["state_dict"])
     return policy.eval(), raw

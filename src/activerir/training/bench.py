@@ -14,31 +14,22 @@ from __future__ import annotations
 import os
 import sys
 import time
+from typing import Any
 
+import numpy as np
 import torch
 
 from activerir.models.distributed import DistInfo
 from activerir.models.policy import ActiveRIRPolicy, PolicyConfig
-from activerir.training.ppo import PPOConfig, RolloutBuffer, obs_tensors, ppo_update
+from activerir.training.ppo import PPOConfig, RolloutBuffer, collect_rollout, ppo_update
 
 
-def _rollout(env, policy: ActiveRIRPolicy, buf: RolloutBuffer, seed: int) -> float:  # noqa: ANN001
-    """Fill ``buf`` from ``env``; seconds taken."""
+def _rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer, seed: int) -> float:
+    """Fill ``buf`` from ``env`` as train-policy does; seconds taken."""
     obs, _ = env.reset(seed=seed)
-    state = policy.initial_state(env.num_envs)
-    gen = torch.Generator().manual_seed(seed)
     t0 = time.perf_counter()
-    for t in range(buf.steps):
-        o = obs_tensors(obs)
-        starts = o["time_left"][:, 0] >= 1.0
-        buf.put_obs(t, obs)
-        buf.starts[t] = starts
-        action, logp, value, state = policy.act(o, state, starts, generator=gen)
-        obs, rew, _, trunc, _ = env.step(action.numpy())
-        buf.actions[t], buf.logp[t], buf.values[t] = action, logp, value
-        buf.rewards[t] = torch.as_tensor(rew, dtype=torch.float32)
-        buf.dones[t] = torch.as_tensor(trunc)
-        buf.valid[t] = True
+    collect_rollout(env, policy, buf, obs, policy.initial_state(env.num_envs),
+                    np.zeros(env.num_envs, bool), torch.Generator().manual_seed(seed))
     return time.perf_counter() - t0
 
 

@@ -36,7 +36,14 @@ from activerir.io import write_json_atomic
 from activerir.models.checkpoint import rng_state, set_rng_state
 from activerir.models.distributed import DistInfo, cleanup, init_distributed
 from activerir.models.policy import ActiveRIRPolicy, PolicyConfig, load_policy, save_policy
-from activerir.training.ppo import PPOConfig, RolloutBuffer, obs_tensors, ppo_update
+from activerir.training.ppo import (
+    PPOConfig,
+    RolloutBuffer,
+    bootstrap_value,
+    collect_rollout,
+    obs_tensors,
+    ppo_update,
+)
 
 #: the paper's reward variants (Table II) as RewardConfig overrides
 REWARDS: dict[str, dict[str, Any]] = {
@@ -257,38 +264,27 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     state = policy.initial_state(a.num_envs)
     pending = np.zeros(a.num_envs, bool)  # awaiting the autoreset step
     stats = EpisodeStats(a.num_envs)
+
+    def on_step(rew: np.ndarray, valid: np.ndarray, trunc: np.ndarray,
+                infos: dict[str, Any]) -> None:
+        stats.add(rew, valid)
+        if info.is_main:
+            for i in np.flatnonzero(trunc):
+                stats.finish(i, samples=float(infos["context_count"][i]),
+                             explored_area=float(infos["explored_area"][i]))
+
     t_start = t_ckpt = time.monotonic()
     steps_done = 0
     try:
         while update < a.updates and not stop["flag"]:
             policy.train()
-            buf.state0 = state.clone()
             t_roll = time.monotonic()
-            for t in range(ppo.rollout_steps):
-                o = obs_tensors(obs)
-                starts = o["time_left"][:, 0] >= 1.0
-                buf.put_obs(t, obs)
-                buf.starts[t] = starts
-                action, logp, value, state = policy.act(o, state, starts, generator=gen)
-                obs, rew, _, trunc, info_b = env.step(action.numpy())
-                valid = ~pending
-                buf.actions[t], buf.logp[t], buf.values[t] = action, logp, value
-                buf.rewards[t] = torch.as_tensor(np.where(valid, rew, 0.0), dtype=torch.float32)
-                buf.valid[t] = torch.as_tensor(valid)
-                buf.dones[t] = torch.as_tensor(trunc | pending)
-                stats.add(rew, valid)
-                if info.is_main:
-                    for i in np.flatnonzero(trunc):
-                        stats.finish(i, samples=float(info_b["context_count"][i]),
-                                     explored_area=float(info_b["explored_area"][i]))
-                pending = trunc.copy()
-            o = obs_tensors(obs)
-            with torch.no_grad():
-                _, last_value, _ = policy({k: v[None] for k, v in o.items()}, state,
-                                          (o["time_left"][:, 0] >= 1.0)[None])
+            obs, state, pending = collect_rollout(env, policy, buf, obs, state, pending, gen,
+                                                  on_step)
+            last_value = bootstrap_value(policy, obs, state)
             steps_done += ppo.rollout_steps * a.num_envs * info.world_size
             rollout_s = time.monotonic() - t_roll
-            losses = ppo_update(policy, opt, buf, last_value[0], ppo, info, generator=gen)
+            losses = ppo_update(policy, opt, buf, last_value, ppo, info, generator=gen)
             update += 1
             bar.update()
             if writer is not None:

@@ -14,7 +14,9 @@ truncation to bootstrap through).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 import torch
@@ -106,6 +108,48 @@ def obs_tensors(obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
     return {k: torch.as_tensor(obs[k]) for k in OBS_KEYS}
 
 
+def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
+                    obs: dict[str, np.ndarray], state: torch.Tensor, pending: np.ndarray,
+                    generator: torch.Generator | None = None,
+                    on_step: Callable[[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]],
+                                      None] | None = None,
+                    ) -> tuple[dict[str, np.ndarray], torch.Tensor, np.ndarray]:
+    """Fill ``buf`` with ``buf.steps`` steps of the vector env ``env``, the policy acting.
+
+    ``obs`` is the current observation, ``state`` the GRU state, ``pending`` (B,) which
+    environments await their autoreset step (invalid: left out of the loss). ``on_step``
+    gets each step's rewards, validity, truncations and infos. Returns the new obs, state and
+    pending, to continue from.
+    """
+    buf.state0 = state.clone()
+    for t in range(buf.steps):
+        o = obs_tensors(obs)
+        starts = o["time_left"][:, 0] >= 1.0
+        buf.put_obs(t, obs)
+        buf.starts[t] = starts
+        action, logp, value, state = policy.act(o, state, starts, generator=generator)
+        obs, rew, _, trunc, infos = env.step(action.numpy())
+        valid = ~pending
+        buf.actions[t], buf.logp[t], buf.values[t] = action, logp, value
+        buf.rewards[t] = torch.as_tensor(np.where(valid, rew, 0.0), dtype=torch.float32)
+        buf.valid[t] = torch.as_tensor(valid)
+        buf.dones[t] = torch.as_tensor(trunc | pending)
+        if on_step is not None:
+            on_step(rew, valid, trunc, infos)
+        pending = trunc.copy()
+    return obs, state, pending
+
+
+def bootstrap_value(policy: ActiveRIRPolicy, obs: dict[str, np.ndarray], state: torch.Tensor
+                    ) -> torch.Tensor:
+    """(B,) the critic's value of the observation after a rollout (GAE's last_value)."""
+    o = obs_tensors(obs)
+    with torch.no_grad():
+        _, value, _ = policy({k: v[None] for k, v in o.items()}, state,
+                             (o["time_left"][:, 0] >= 1.0)[None])
+    return value[0]
+
+
 def _all_reduce_mean(x: torch.Tensor, info: DistInfo) -> torch.Tensor:
     if info.distributed:
         import torch.distributed as dist
@@ -168,4 +212,5 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
     return {k: float(np.mean(v)) for k, v in log.items()}
 
 
-__all__ = ["PPOConfig", "RolloutBuffer", "compute_gae", "obs_tensors", "ppo_update"]
+__all__ = ["PPOConfig", "RolloutBuffer", "bootstrap_value", "collect_rollout", "compute_gae",
+           "obs_tensors", "ppo_update"]
