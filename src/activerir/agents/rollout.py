@@ -24,7 +24,7 @@ from activerir.env.config import EnvConfig, action_name
 from activerir.env.core import EpisodeBatch
 from activerir.env.environment import ActiveAcousticSamplingEnv
 from activerir.env.rewards import empty_context_errors, query_errors
-from activerir.io import atomic_path, config_hash, write_json_atomic, write_text_atomic
+from activerir.io import config_hash, save_figure_atomic, write_json_atomic, write_text_atomic
 
 ROLLOUT_FORMAT_VERSION = 1
 
@@ -124,9 +124,7 @@ def save_picture(env: ActiveAcousticSamplingEnv, record: dict[str, Any], path: P
     ax2.set_title("final view", fontsize=9)
     ax2.set_axis_off()
     fig.tight_layout()
-    with atomic_path(path, suffix=".png") as tmp:
-        fig.savefig(tmp, format="png", dpi=110)
-    plt.close(fig)
+    save_figure_atomic(fig, path, dpi=110)
 
 
 def run_rollouts(agent_name: str, split: str = "val", episodes: int = 4,

@@ -161,7 +161,7 @@ def plot_curves(report: dict[str, Any], out: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from activerir.io import atomic_path
+    from activerir.io import save_figure_atomic
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for name, r in report["agents"].items():
@@ -174,11 +174,7 @@ def plot_curves(report: dict[str, Any], out: str | Path) -> Path:
     ax.legend(fontsize=8)
     ax.set_title(f"renderer: {report['model']}")
     fig.tight_layout()
-    out = Path(out)
-    with atomic_path(out, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    plt.close(fig)
-    return out
+    return save_figure_atomic(fig, out)
 
 
 def cmd_eval_agents(a: EvalAgentsArgs) -> int:

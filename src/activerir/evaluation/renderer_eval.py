@@ -178,7 +178,7 @@ def plot_reports(reports: list[dict[str, object]], out: str | Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from activerir.io import atomic_path
+    from activerir.io import save_figure_atomic
 
     fig, ax = plt.subplots(figsize=(6, 4))
     for rep in reports:
@@ -194,8 +194,4 @@ def plot_reports(reports: list[dict[str, object]], out: str | Path) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
-    out = Path(out)
-    with atomic_path(out, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=120, format="png")
-    plt.close(fig)
-    return out
+    return save_figure_atomic(fig, out)

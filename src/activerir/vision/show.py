@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from activerir.io import atomic_path
+from activerir.io import save_figure_atomic
 from activerir.scenes.materials import LABELS, MATERIALS, label_index
 from activerir.scenes.scene import Scene
 
@@ -133,11 +133,7 @@ def show_scene(scene: Scene, out: str | Path, views: int = 4, seed: int = 0) -> 
                  f"{len(scene.rooms)} rooms, {grid.num_nodes} navigation nodes (blue), "
                  f"camera views (red)", fontsize=10)
     fig.tight_layout()
-    out = Path(out)
-    with atomic_path(out, suffix=".png") as tmp:
-        fig.savefig(tmp, dpi=110, format="png")
-    plt.close(fig)
-    return out
+    return save_figure_atomic(fig, out, dpi=110)
 
 
 __all__ = ["LABELS", "plan_axes", "show_scene"]
