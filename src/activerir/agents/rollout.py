@@ -47,7 +47,8 @@ def agent_label(agent_name: str) -> str:
         return agent_name
     path = Path(agent_name).resolve()
     if path.stem in ("best", "last"):
-        return f"policy-{path.parent.name}"
+        run = path.parent.name
+        return run if run.startswith("policy") else f"policy-{run}"
     return path.stem if path.stem.startswith("policy") else f"policy-{path.stem}"
 
 

@@ -137,18 +137,35 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
     return report
 
 
-def agents_table(report: dict[str, Any]) -> str:
-    """Markdown: one row per agent, best final error first."""
+def paired_difference(report: dict[str, Any], agent: str, reference: str) -> tuple[float, float]:
+    """Mean and standard error of ``agent``'s final error minus ``reference``'s over the same
+    seeded episodes (the episodes are paired: same scene, start and seed)."""
+    a = np.array([e["final_error"] for e in report["agents"][agent]["episodes"]])
+    b = np.array([e["final_error"] for e in report["agents"][reference]["episodes"]])
+    d = a - b
+    return float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+
+
+def agents_table(report: dict[str, Any], reference: str = "random") -> str:
+    """Markdown: one row per agent, best final error first, with the paired difference to
+    ``reference`` (when it was evaluated)."""
     rows = sorted(report["agents"].items(), key=lambda kv: kv[1]["final_error_mean"])
     n = len(next(iter(report["agents"].values()))["episodes"]) if rows else 0
+    paired = reference in report["agents"]
     lines = [f"{n} episodes per agent on {report['args']['split']}, renderer "
              f"{report['model']}, T={report['config']['time_budget']}, "
              f"N={report['config']['sample_budget']}", "",
-             "| agent | final STFT L1 (1e-3) | ± s.e. | samples | explored m² | collisions "
-             "| return |", "|---|---|---|---|---|---|---|"]
+             "| agent | final STFT L1 (1e-3) | ± s.e. |"
+             + (f" minus {reference}, paired (1e-3) |" if paired else "")
+             + " samples | explored m² | collisions | return |",
+             "|---|---|---|" + ("---|" if paired else "") + "---|---|---|---|"]
     for name, r in rows:
+        diff = ""
+        if paired:
+            m, se = paired_difference(report, name, reference) if name != reference else (0, 0)
+            diff = f" {m * 1e3:+.3f} ± {se * 1e3:.3f} |" if name != reference else " - |"
         lines.append(f"| {name} | {r['final_error_mean'] * 1e3:.3f} | "
-                     f"{r['final_error_sem'] * 1e3:.3f} | {r['samples_mean']:.1f} | "
+                     f"{r['final_error_sem'] * 1e3:.3f} |{diff} {r['samples_mean']:.1f} | "
                      f"{r['explored_area_mean']:.1f} | {r['collisions_mean']:.1f} | "
                      f"{r['return_mean']:.0f} |")
     return "\n".join(lines)
