@@ -231,8 +231,11 @@ def test_trained_policy_runs_as_a_rollout_agent(policy_run, tiny_root, tmp_path)
     ckpt = str(out / "best.pt")
     table = run_rollouts(ckpt, "test", 2, tmp_path / "roll", profile="tiny",
                          data_root=tiny_root, time_budget=10, sample_budget=3, pictures=False)
-    assert f"policy-{out.name}" in table
-    summary = json.loads((tmp_path / "roll" / f"policy-{out.name}" / "summary.json").read_text())
+    from activerir.agents.rollout import agent_label
+
+    label = agent_label(ckpt)
+    assert label.startswith("policy") and out.name in label and label in table
+    summary = json.loads((tmp_path / "roll" / label / "summary.json").read_text())
     assert len(summary["episodes"]) == 2 and summary["mean_final_error"] > 0
     # single and batched calls of the same seeded agent agree
     env = ActiveAcousticSamplingEnv("test", "tiny", data_root=tiny_root, time_budget=10)
@@ -291,7 +294,9 @@ def test_publish_policy_writes_weights_and_a_card(policy_run, tiny_root, tmp_pat
     card = publish_policy(PublishPolicyArgs(checkpoint=ckpt, eval_json=str(tmp_path /
                                                                            "agents.json"),
                                             out=str(tmp_path / "w" / "policy-tiny.pt")))
-    assert set(card["evaluation"]["scores"]) == {"random", f"policy-{out.name}"}
+    from activerir.agents.rollout import agent_label
+
+    assert set(card["evaluation"]["scores"]) == {"random", agent_label(ckpt)}
     assert "(this policy)" in (tmp_path / "w" / "policy-tiny.card.md").read_text()
     policy, raw = load_policy(tmp_path / "w" / "policy-tiny.pt")
     assert raw["optimizer"] is None and policy.config.preset == "tiny"
@@ -301,3 +306,13 @@ def test_publish_policy_writes_weights_and_a_card(policy_run, tiny_root, tmp_pat
         publish_policy(PublishPolicyArgs(checkpoint=str(other),
                                          eval_json=str(tmp_path / "agents.json"),
                                          out=str(tmp_path / "w2" / "p.pt")))
+
+
+def test_agent_labels_name_policies_by_run_or_file() -> None:
+    from activerir.agents.rollout import agent_label
+
+    assert agent_label("random") == "random"
+    assert agent_label("runs/policy-activerir/best.pt") == "policy-activerir"
+    assert agent_label("runs/exp3/last.pt") == "policy-exp3"
+    assert agent_label("assets/weights/policy-cpu.pt") == "policy-cpu"
+    assert agent_label("my_agent.pt") == "policy-my_agent"
