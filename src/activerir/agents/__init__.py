@@ -24,6 +24,24 @@ def is_policy_path(name: str) -> bool:
     return name.endswith(".pt")
 
 
+def expand_agents(spec: str) -> list[str]:
+    """Agent names from a comma-separated spec: baselines, ``all`` (every baseline) and policy
+    checkpoints (``.pt``); ValueError naming the first unknown name or missing checkpoint."""
+    from pathlib import Path
+
+    names: list[str] = []
+    for item in spec.split(","):
+        names += list(BASELINES) if item == "all" else [item]
+    for name in names:
+        if is_policy_path(name):
+            if not Path(name).exists():
+                raise ValueError(f"agent {name!r}: no such policy checkpoint")
+        elif name not in BASELINES:
+            raise ValueError(f"agent {name!r} is not a baseline; expected one of "
+                             f"{', '.join(BASELINES)}, all, or a policy checkpoint (.pt)")
+    return names
+
+
 def make_agent(name: str, config: EnvConfig | None = None, seed: int | None = None
                ) -> Agent | PolicyAgent:
     """A baseline by name, or a trained policy given as its checkpoint path (``*.pt``), set
@@ -42,4 +60,5 @@ def make_agent(name: str, config: EnvConfig | None = None, seed: int | None = No
 
 
 __all__ = ["BASELINES", "Agent", "ForwardAgent", "FrontierAgent", "GreedyAgent",
-           "PolicyAgent", "RandomAgent", "UniformAgent", "is_policy_path", "make_agent"]
+           "PolicyAgent", "RandomAgent", "UniformAgent", "expand_agents", "is_policy_path",
+           "make_agent"]

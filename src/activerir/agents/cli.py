@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 
-from activerir.agents import BASELINES, is_policy_path
+from activerir.agents import expand_agents
 from activerir.env.acoustic_model import AcousticModel
 
 
@@ -30,20 +29,15 @@ def acoustic_model(spec: str, spec_profile: str) -> AcousticModel | None:
     """The acoustic model named on the command line (None: the environment's default)."""
     if spec == "nearest":
         return None
-    from activerir.models.pretrained import resolve_weights
-
-    path = resolve_weights(spec)
-    if path is None:
-        what = "this checkout has no committed FS-RIR weights" if spec == "default" else \
-            "no such checkpoint; expected nearest, default or a .pt file from activerir " \
-            "train-renderer"
-        raise SystemExit(f"--model {spec!r}: {what}")
     import torch
 
-    from activerir.models.acoustic import FSRIRModel
+    from activerir.models.acoustic import acoustic_model_from_spec
 
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
-    return FSRIRModel.load(path, spec_profile=spec_profile)
+    try:
+        return acoustic_model_from_spec(spec, spec_profile)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
 
 
 def cmd_rollout(a: RolloutArgs) -> int:
@@ -53,16 +47,10 @@ def cmd_rollout(a: RolloutArgs) -> int:
     from activerir.env.environment import load_scenes
     from activerir.env.tables import build_env_tables
 
-    names: list[str] = []
-    for item in a.agent.split(","):
-        names += list(BASELINES) if item == "all" else [item]
-    for name in names:
-        if is_policy_path(name):
-            if not Path(name).exists():
-                raise SystemExit(f"--agent {name!r}: no such policy checkpoint")
-        elif name not in BASELINES:
-            raise SystemExit(f"--agent {name!r} is not a baseline; expected one of "
-                             f"{', '.join(BASELINES)}, all, or a policy checkpoint (.pt)")
+    try:
+        names = expand_agents(a.agent)
+    except ValueError as exc:
+        raise SystemExit(f"--{exc}") from None
     try:
         scenes = load_scenes(a.split, a.profile, None, load_split(a.split, a.profile, a.root))
     except (FileNotFoundError, ValueError, KeyError) as exc:

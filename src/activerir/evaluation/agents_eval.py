@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from activerir.acoustics.spectrogram import stft_mag
-from activerir.agents import BASELINES, is_policy_path, make_agent
+from activerir.agents import expand_agents, make_agent
 from activerir.agents.rollout import agent_label
 from activerir.env.acoustic_model import AcousticModel, Context, Queries
 from activerir.env.config import EnvConfig
@@ -90,21 +90,13 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
 
     from activerir.data.build import load_split
     from activerir.env.tables import build_env_tables
-    from activerir.training.policy import reward_model
+    from activerir.models.acoustic import acoustic_model_from_spec
 
-    names = []
-    for item in a.agents.split(","):
-        names += list(BASELINES) if item == "all" else [item]
-    for name in names:
-        if is_policy_path(name) and not Path(name).exists():
-            raise ValueError(f"agent {name!r}: no such policy checkpoint")
-        if not is_policy_path(name) and name not in BASELINES:
-            raise ValueError(f"agent {name!r}: expected one of {', '.join(BASELINES)}, all, or "
-                             "a policy checkpoint (.pt)")
+    names = expand_agents(a.agents)
     if a.episodes_per_scene < 1:
         raise ValueError(f"episodes_per_scene={a.episodes_per_scene}: expected at least 1")
     scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
-    model = reward_model(a.model, scenes[0].spec_profile)
+    model = acoustic_model_from_spec(a.model, scenes[0].spec_profile)
     cfg = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget)
     env = ActiveAcousticSamplingEnv(a.split, a.profile, scenes=scenes, acoustic_model=model,
                                     config=cfg, tables=build_env_tables(scenes, cfg))

@@ -26,7 +26,7 @@ import torch
 
 from activerir.acoustics.spectrogram import get_profile, log_mag
 from activerir.data.scene_data import SceneData
-from activerir.env.acoustic_model import Context, Queries
+from activerir.env.acoustic_model import AcousticModel, Context, Queries
 from activerir.models.baselines import MeanEchoModel
 from activerir.models.checkpoint import load_checkpoint
 from activerir.models.fsrir import FSRIR, check_profile, prepare_images
@@ -216,4 +216,23 @@ class NAFContextModel:
         return self.fit(context).predict(context, queries)
 
 
-__all__ = ["FSRIRModel", "NAFContextModel", "MeanEchoModel", "scene_bounds", "check_inside"]
+def acoustic_model_from_spec(spec: str, spec_profile: str) -> AcousticModel:
+    """The acoustic model a command line names: ``nearest`` (the nearest-echo model),
+    ``default`` (the committed FS-RIR) or an FS-RIR checkpoint path; ValueError otherwise."""
+    if spec == "nearest":
+        from activerir.env.models import NearestEchoModel
+
+        return NearestEchoModel(spec_profile=spec_profile)
+    from activerir.models.pretrained import resolve_weights
+
+    path = resolve_weights(spec)
+    if path is None:
+        what = "this checkout has no committed FS-RIR weights" if spec == "default" else \
+            "no such renderer; expected nearest, default (the committed FS-RIR) or a .pt " \
+            "file from activerir train-renderer"
+        raise ValueError(f"--model {spec!r}: {what}")
+    return FSRIRModel.load(path, spec_profile=spec_profile)
+
+
+__all__ = ["FSRIRModel", "NAFContextModel", "MeanEchoModel", "acoustic_model_from_spec",
+           "scene_bounds", "check_inside"]

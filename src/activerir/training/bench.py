@@ -37,6 +37,7 @@ def bench_policy(preset: str = "cpu", num_envs: int = 8, steps: int = 64, thread
                  seed: int = 0) -> dict[str, object]:
     from activerir.env.bench import bench_data
     from activerir.env.config import EnvConfig
+    from activerir.env.environment import observation_space
     from activerir.env.tables import build_env_tables
     from activerir.env.vector import ActiveAcousticSamplingVectorEnv
     from activerir.models.pretrained import default_weights
@@ -55,11 +56,8 @@ def bench_policy(preset: str = "cpu", num_envs: int = 8, steps: int = 64, thread
                                   "rollout_steps": steps, "threads": threads,
                                   "policy_params": sum(p.numel() for p in policy.parameters()),
                                   "load_avg_1min_start": os.getloadavg()[0]}
-        single = ActiveAcousticSamplingVectorEnv(1, config=cfg, tables=tables)
-        space = {k: (single.single_observation_space[k].shape,
-                     single.single_observation_space[k].dtype)
-                 for k in ("rgb", "map", "echo", "pose", "time_left", "samples_left")}
-        buf = RolloutBuffer(steps, num_envs, space, policy.config.hidden)
+        buf = RolloutBuffer.for_space(steps, num_envs, observation_space(tables, cfg),
+                                      policy.config.hidden)
         models: dict[str, object] = {"nearest": None}
         weights = default_weights()
         if weights is not None:

@@ -33,6 +33,7 @@ import torch
 from activerir.env.acoustic_model import AcousticModel
 from activerir.env.config import EnvConfig, RewardConfig
 from activerir.io import write_json_atomic
+from activerir.models.acoustic import acoustic_model_from_spec
 from activerir.models.checkpoint import rng_state, set_rng_state
 from activerir.models.distributed import DistInfo, cleanup, init_distributed
 from activerir.models.policy import ActiveRIRPolicy, PolicyConfig, load_policy, save_policy
@@ -102,22 +103,6 @@ class TrainPolicyArgs:
                          reward=replace(RewardConfig(), **over))
 
 
-def reward_model(spec: str, spec_profile: str) -> AcousticModel:
-    """The frozen renderer of the reward and the final error: nearest, default or a .pt."""
-    if spec == "nearest":
-        from activerir.env.models import NearestEchoModel
-
-        return NearestEchoModel(spec_profile=spec_profile)
-    from activerir.models.acoustic import FSRIRModel
-    from activerir.models.pretrained import resolve_weights
-
-    path = resolve_weights(spec)
-    if path is None:
-        raise ValueError(f"--model {spec!r}: no such renderer; expected nearest, default (the "
-                         "committed FS-RIR) or a .pt file from activerir train-renderer")
-    return FSRIRModel.load(path, spec_profile=spec_profile)
-
-
 class EpisodeStats:
     """Per-environment running returns; finished episodes' returns and final errors."""
 
@@ -182,7 +167,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     torch.manual_seed(a.seed * 1000 + info.rank)
 
     train_scenes = load_scenes("train", a.profile, a.root, None)
-    model = reward_model(a.model, train_scenes[0].spec_profile)
+    model = acoustic_model_from_spec(a.model, train_scenes[0].spec_profile)
     env = ActiveAcousticSamplingVectorEnv(
         a.num_envs, config=cfg_env, acoustic_model=model,
         tables=build_env_tables(train_scenes, cfg_env))
@@ -256,9 +241,8 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
 
     bar = tqdm(total=a.updates, initial=update, desc="train-policy", unit="update",
                disable=not (a.progress and info.is_main))
-    obs_space = {k: (env.single_observation_space[k].shape, env.single_observation_space[k].dtype)
-                 for k in ("rgb", "map", "echo", "pose", "time_left", "samples_left")}
-    buf = RolloutBuffer(ppo.rollout_steps, a.num_envs, obs_space, policy.config.hidden)
+    buf = RolloutBuffer.for_space(ppo.rollout_steps, a.num_envs, env.single_observation_space,
+                                  policy.config.hidden)
     gen = torch.Generator().manual_seed(a.seed * 1000 + info.rank + 7 * update)
     obs, _ = env.reset(seed=(a.seed * 1000 + info.rank) * a.num_envs + update)
     state = policy.initial_state(a.num_envs)

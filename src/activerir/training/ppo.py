@@ -98,6 +98,12 @@ class RolloutBuffer:
             z(torch.bool)
         self.state0 = torch.zeros(num_envs, hidden)
 
+    @classmethod
+    def for_space(cls, steps: int, num_envs: int, space: Any, hidden: int) -> RolloutBuffer:
+        """A buffer for the policy's inputs in a single environment's ``Dict`` space."""
+        return cls(steps, num_envs, {k: (space[k].shape, space[k].dtype) for k in OBS_KEYS},
+                   hidden)
+
     def put_obs(self, t: int, obs: dict[str, np.ndarray]) -> None:
         for k in self.obs:
             self.obs[k][t] = torch.as_tensor(obs[k])
