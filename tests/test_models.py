@@ -421,17 +421,19 @@ def test_warm_start_from_a_checkpoint_without_query_geometry(tmp_path) -> None:
     from activerir.models.checkpoint import warm_start
 
     rng = np.random.default_rng(11)
-    old = tiny_model(3, query_geometry=False, early_frames=0)
+    old = tiny_model(3, query_geometry=False, early_frames=0, context_sight=False)
     path = tmp_path / "old.pt"
     save_checkpoint(path, old)
     # the fields are missing from checkpoints written before they existed: they load as trained
     raw = torch.load(path, weights_only=True)
-    del raw["config"]["query_geometry"], raw["config"]["early_frames"]
+    for name in ("query_geometry", "early_frames", "context_sight"):
+        del raw["config"][name]
     torch.save(raw, path)
     cfg = load_checkpoint(path).config
-    assert not cfg.query_geometry and cfg.early_frames == 0
+    assert not cfg.query_geometry and cfg.early_frames == 0 and not cfg.context_sight
 
-    # query_geometry: the query projection reads more inputs; early_frames: a new head
+    # query_geometry and context_sight: the query projection reads more inputs; early_frames:
+    # a new head
     new = tiny_model(4)
     ctx, q = make_context(rng, 5), make_queries(rng, 6)
     assert not np.allclose(new.predict(ctx, q), old.predict(ctx, q))

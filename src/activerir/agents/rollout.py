@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from activerir.acoustics.spectrogram import stft_mag
 from activerir.agents import is_policy_path, make_agent
+from activerir.data.contexts import eval_targets
 from activerir.data.scene_data import SceneData
 from activerir.env.acoustic_model import AcousticModel, Queries
 from activerir.env.config import EnvConfig, action_name
@@ -33,7 +33,7 @@ def eval_error(core: EpisodeBatch, row: int, model: AcousticModel) -> float:
     """Mean STFT L1 of ``model`` on episode ``row``'s scene's evaluation queries given its
     context (the error of all-zero predictions if it sampled nothing)."""
     scene = core.tables.scenes[core.scene[row]].scene
-    gt = stft_mag(scene.eval_wave, scene.spec_profile).numpy()
+    gt = eval_targets(scene)  # the low-noise ground truth
     if core.taken[row] == 0:
         return float(empty_context_errors(gt).mean())
     pred = model.predict(core.context_of(row), Queries(scene.eval_src, scene.eval_rcv))

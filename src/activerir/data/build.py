@@ -1,5 +1,6 @@
 """Build the per-scene dataset: scene, navigation graph, RGB-D and echo at every pose, fixed
-evaluation queries, a training query pool, and a second render for the engine's noise floor.
+evaluation queries with a low-noise ground truth (the mean of many independent renders), a
+training query pool, and a second render for the engine's noise floor.
 
 One file per scene under ``<root>/<profile>/<split>/<scene>.npz``, written atomically with a
 format version and config hash. A build resumes: a scene whose file is present with the right
@@ -24,7 +25,7 @@ from activerir.io import StaleFileError, config_hash, read_header, save_archive
 from activerir.scenes.splits import SceneSpec, split_specs
 
 #: bump when what a build writes changes meaning (forces a rebuild of old files)
-BUILD_VERSION = 1
+BUILD_VERSION = 2  # 2: generator v2 (room characters), low-noise eval ground truth
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,7 @@ def split_dir(root: str | Path, profile: str, split: str) -> Path:
 def scene_config(spec: SceneSpec, profile: DataProfile) -> dict[str, object]:
     """Everything that decides a scene file's content (hashed into the file)."""
     from activerir.acoustics.engine import EngineConfig
+    from activerir.scenes.generator import GENERATOR_VERSION
     from activerir.scenes.navgrid import NavConfig
     from activerir.vision.camera import CameraConfig
 
@@ -59,6 +61,7 @@ def scene_config(spec: SceneSpec, profile: DataProfile) -> dict[str, object]:
         "camera": asdict(CameraConfig(size=profile.image_size)),
         "nav": asdict(NavConfig(spacing=profile.nav_spacing)),
         "engine_defaults": asdict(EngineConfig()),
+        "generator_version": GENERATOR_VERSION,
     }
 
 
@@ -82,6 +85,7 @@ def _draw_queries(rng: np.random.Generator, nodes: np.ndarray, n: int
 def build_scene(spec: SceneSpec, profile: DataProfile, out_path: Path, threads: int = 0,
                 scene_dir: Path | None = None) -> dict[str, float]:
     """Build one scene's file; returns timings (s)."""
+    from activerir.acoustics.clean import clean_magnitudes
     from activerir.acoustics.engine import AcousticSimulator
     from activerir.scenes.generator import generate_scene
     from activerir.scenes.navgrid import NavConfig, build_navgrid
@@ -113,6 +117,8 @@ def build_scene(spec: SceneSpec, profile: DataProfile, out_path: Path, threads: 
     eval_wave = sim.render(eval_src, eval_rcv)
     pool_wave = sim.render(pool_src, pool_rcv)
     noise_wave = sim.render(eval_src, eval_rcv)  # an independent second render
+    clean = clean_magnitudes(lambda: sim.render(eval_src, eval_rcv), profile.clean_renders,
+                             profile.spec_profile)
     t_audio = time.perf_counter()
 
     from activerir.acoustics.spectrogram import stft_l1, stft_mag
@@ -124,6 +130,7 @@ def build_scene(spec: SceneSpec, profile: DataProfile, out_path: Path, threads: 
         "spec_profile": profile.spec_profile, "scene_digest": scene.digest(),
         "scene_kind": scene.kind, "scene_seed": scene.seed, "floor_area": scene.floor_area,
         "num_nodes": grid.num_nodes, "noise_floor_stft_l1": noise_floor,
+        "clean_renders": clean.renders, "clean_residual_stft_l1": float(clean.residual().mean()),
         "ray_efficiency": float(getattr(sim, "ray_efficiency", float("nan"))),
         "timings": {"scene_s": t_scene - t0, "vision_s": t_vision - t_scene,
                     "audio_s": t_audio - t_vision},
@@ -135,7 +142,8 @@ def build_scene(spec: SceneSpec, profile: DataProfile, out_path: Path, threads: 
             np.float32), "rgb": rgb, "depth": depth, "echo": echo.astype(f16),
         "eval_src": eval_src, "eval_rcv": eval_rcv, "eval_wave": eval_wave.astype(f16),
         "pool_src": pool_src, "pool_rcv": pool_rcv, "pool_wave": pool_wave.astype(f16),
-        "noise_wave": noise_wave.astype(f16),
+        "noise_wave": noise_wave.astype(f16), "eval_mag_a": clean.half_a.astype(f16),
+        "eval_mag_b": clean.half_b.astype(f16),
     }, meta, kind=DATA_KIND, version=DATA_FORMAT_VERSION, cfg_hash=h, compress=True)
     return {"total_s": time.perf_counter() - t0, **meta["timings"]}
 

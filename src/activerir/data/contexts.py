@@ -42,5 +42,12 @@ def eval_queries(d: SceneData) -> Queries:
 
 
 def eval_targets(d: SceneData) -> np.ndarray:
-    """(K, 2, F, T) ground-truth magnitudes of the evaluation queries."""
+    """(K, 2, F, T) low-noise ground-truth magnitudes of the evaluation queries (the mean of the
+    build's independent renders; :attr:`SceneData.eval_clean`)."""
+    return d.eval_clean.mean
+
+
+def single_render_targets(d: SceneData) -> np.ndarray:
+    """(K, 2, F, T) magnitudes of one engine render of the evaluation queries (``eval_wave``):
+    what one more render would predict, the reference a renderer should beat."""
     return stft_mag(d.eval_wave.astype(np.float32), d.spec_profile).numpy()

@@ -18,6 +18,7 @@ class DataProfile:
     indirect_rays: int  # engine indirect rays per RIR
     num_eval_queries: int  # fixed evaluation queries per scene (the paper's K = 60)
     num_pool_queries: int  # training query pool per scene
+    clean_renders: int = 8  # independent renders averaged into the eval ground truth (even)
     tiny_scenes: bool = False  # small scenes for tests
     num_scenes: tuple[int, int, int] = (56, 10, 12)  # train / val / test
     nav_spacing: float = 1.0
@@ -29,14 +30,18 @@ class DataProfile:
         return self.num_scenes[splits.index(split)]
 
 
+# Indirect rays buy little: between two renders of one pair the STFT L1 is 17.3e-3 at 100 rays,
+# 15.2e-3 at 500 and 13.8e-3 at 1000, for 31, 132 and 256 ms (one thread, a 100 m^2 test flat;
+# activerir.acoustics.clean). The cpu profile spends its engine time on independent renders of
+# the evaluation queries instead (``clean_renders``), which is what the metric needs.
 DATA_PROFILES: dict[str, DataProfile] = {
     "tiny": DataProfile("tiny", spec_profile="cpu", image_size=64, indirect_rays=100,
-                        num_eval_queries=60, num_pool_queries=200, tiny_scenes=True,
-                        num_scenes=(2, 1, 1)),
-    "cpu": DataProfile("cpu", spec_profile="cpu", image_size=64, indirect_rays=500,
-                       num_eval_queries=60, num_pool_queries=1000),
+                        num_eval_queries=60, num_pool_queries=200, clean_renders=4,
+                        tiny_scenes=True, num_scenes=(2, 1, 1)),
+    "cpu": DataProfile("cpu", spec_profile="cpu", image_size=64, indirect_rays=100,
+                       num_eval_queries=60, num_pool_queries=1000, clean_renders=32),
     "paper": DataProfile("paper", spec_profile="paper", image_size=128, indirect_rays=1000,
-                         num_eval_queries=60, num_pool_queries=1000),
+                         num_eval_queries=60, num_pool_queries=1000, clean_renders=32),
 }
 
 

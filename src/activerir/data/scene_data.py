@@ -15,10 +15,11 @@ from typing import Any
 
 import numpy as np
 
+from activerir.acoustics.clean import CleanMagnitudes
 from activerir.acoustics.spectrogram import SpecProfile, get_profile
 from activerir.io import load_archive
 
-DATA_FORMAT_VERSION = 1
+DATA_FORMAT_VERSION = 2  # 2: the evaluation queries' low-noise ground truth (eval_mag_a/b)
 DATA_KIND = "activerir-scene-data"
 
 
@@ -41,6 +42,9 @@ class SceneData:
         pool_src, pool_rcv, pool_wave: the training query pool, same layout.
         noise_wave: (K, 2, L) a second independent render of the evaluation queries, for the
             engine's noise floor.
+        eval_mag_a, eval_mag_b: (K, 2, F, T) float16 low-noise ground truth of the evaluation
+            queries: each the mean magnitude of ``meta["clean_renders"] / 2`` further
+            independent renders (:mod:`activerir.acoustics.clean`); see :attr:`eval_clean`.
         meta: build config, config hash, scene digest, floor area, timings.
     """
 
@@ -60,10 +64,19 @@ class SceneData:
     pool_rcv: np.ndarray
     pool_wave: np.ndarray
     noise_wave: np.ndarray
+    eval_mag_a: np.ndarray
+    eval_mag_b: np.ndarray
     meta: dict[str, Any] = field(default_factory=dict)
 
     ARRAYS = ("nodes", "neighbors", "geodesic", "rgb", "depth", "echo", "eval_src", "eval_rcv",
-              "eval_wave", "pool_src", "pool_rcv", "pool_wave", "noise_wave")
+              "eval_wave", "pool_src", "pool_rcv", "pool_wave", "noise_wave", "eval_mag_a",
+              "eval_mag_b")
+
+    @cached_property
+    def eval_clean(self) -> CleanMagnitudes:
+        """The evaluation queries' low-noise ground truth, with its own remaining noise."""
+        return CleanMagnitudes(self.eval_mag_a, self.eval_mag_b,
+                               int(self.meta.get("clean_renders", 0)))
 
     @property
     def profile(self) -> SpecProfile:

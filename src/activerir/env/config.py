@@ -43,10 +43,11 @@ class RewardConfig:
 
     - ``acoustic`` rA = (L_{t-1} - L_t) * PAPER_ERROR / reference_error on a step that takes a
       sample, else 0 (also once the budget is spent, when Sample acts as Skip). L is the
-      acoustic model's STFT L1 on ``num_queries`` fixed queries of the scene's training pool
-      (``scope="global"``: their mean) or on the fixed query nearest to the agent
-      (``scope="local"``). The first sample earns rA = 0: an empty context predicts nothing,
-      so L is defined from the first sample on (``info["acoustic_error"]`` is None before).
+      acoustic model's STFT L1 on ``num_queries`` fixed queries of the scene (its evaluation
+      queries, against their low-noise ground truth; ``scope="global"``: their mean) or on the
+      fixed query nearest to the agent (``scope="local"``). The first sample earns rA = 0: an
+      empty context predicts nothing, so L is defined from the first sample on
+      (``info["acoustic_error"]`` is None before).
     - ``coverage`` rV = (V_t - V_{t-1}) / V_{t-1}, V the explored map area (m^2).
     - ``novelty`` rN = 1 / sqrt(n), n the visit count of the agent's 1 m cell after the move.
     - ``final`` rF = -L_T * PAPER_ERROR / reference_error on the last step, else 0 (with no

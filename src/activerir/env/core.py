@@ -258,17 +258,14 @@ class EpisodeBatch:
         if scope == "local":
             view = int(self.context[row, self.taken[row] - 1])
             st = self.tables.scenes[self.scene[row]]
-            rcv = st.scene.pool_rcv[st.query_index]
-            local = nearest_query(self.tables.view_xy[view], view % 4 * np.pi / 2, rcv)
+            local = nearest_query(self.tables.view_xy[view], view % 4 * np.pi / 2, st.query_rcv)
         return acoustic_reward(prev, new, scope, local)
 
     def context_errors(self, row: int) -> np.ndarray:
         """(K,) errors of the model on the fixed queries given episode ``row``'s context."""
         st = self.tables.scenes[self.scene[row]]
-        q = st.query_index
         assert self.model is not None, "context_errors needs the reward's acoustic model"
-        pred = self.model.predict(self.context_of(row), Queries(st.scene.pool_src[q],
-                                                                 st.scene.pool_rcv[q]))
+        pred = self.model.predict(self.context_of(row), Queries(st.query_src, st.query_rcv))
         return query_errors(np.asarray(pred, np.float32), st.query_mag)
 
     def context_of(self, row: int) -> Context:

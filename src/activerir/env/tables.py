@@ -63,8 +63,9 @@ class SceneTables:
     node_coarse: np.ndarray  # (Nn,) flat visit-count cell of each node
     coarse_shape: tuple[int, int]  # (rows, cols) of the visit-count grid
     map_shape: tuple[int, int]  # (rows, cols) of the grid this scene needs (top left corner)
-    query_index: np.ndarray  # (K,) indices into the scene's training pool
-    query_mag: np.ndarray  # (K, 2, F, T) float32 target spectrograms
+    query_src: np.ndarray  # (K, 2) source xy of the reward's fixed queries
+    query_rcv: np.ndarray  # (K, 3) receiver x, y, theta of them
+    query_mag: np.ndarray  # (K, 2, F, T) float32 low-noise target spectrograms
     query_err0: np.ndarray  # (K,) L_0: error of an empty context (predicting zeros)
 
 
@@ -112,15 +113,16 @@ def build_scene_tables(scene: SceneData, cfg: EnvConfig, rows: int, cols: int,
     prof = get_profile(scene.spec_profile)
     echo = log_mag(stft_mag(scene.echo.reshape(nv, 2, -1), prof)).numpy()
 
-    k = min(cfg.reward.num_queries, len(scene.pool_src))
-    # The builder draws the pool uniformly over (source node, receiver node, heading), so its
-    # first K entries are a fixed, uniform spread of queries over the scene.
-    q = np.arange(k)
-    qmag = stft_mag(scene.pool_wave[q], prof).numpy()
+    k = min(cfg.reward.num_queries, len(scene.eval_src))
+    # The scene's fixed evaluation queries, drawn uniformly over (source node, receiver node,
+    # heading), with their low-noise ground truth (the mean of many independent renders): a
+    # single render's Monte-Carlo noise would be most of the reward's signal.
+    qmag = scene.eval_clean.mean[:k]
     tables = SceneTables(scene=scene, layout=layout, explored=CellTable.from_lists(explored),
                          occupied=CellTable.from_lists(occupied), node_cell=node_cell,
                          node_coarse=node_coarse, coarse_shape=c_shape,
-                         map_shape=(need_r, need_c), query_index=q,
+                         map_shape=(need_r, need_c), query_src=scene.eval_src[:k],
+                         query_rcv=scene.eval_rcv[:k],
                          query_mag=qmag, query_err0=empty_context_errors(qmag))
     return tables, (np.ascontiguousarray(rgb), depth, echo)
 

@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from activerir.acoustics.spectrogram import stft_mag
 from activerir.agents import expand_agents, make_agent
 from activerir.agents.rollout import agent_label
+from activerir.data.contexts import eval_targets
 from activerir.env.acoustic_model import AcousticModel, Context, Queries
 from activerir.env.config import EnvConfig
 from activerir.env.environment import ActiveAcousticSamplingEnv
@@ -74,7 +74,7 @@ def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int
         ret += reward
         collisions += int(info["collision"])
     scene = env.core.tables.scenes[env.core.scene[0]].scene
-    gt = stft_mag(scene.eval_wave, scene.spec_profile).numpy()
+    gt = eval_targets(scene)  # the low-noise ground truth
     errs = prefix_errors(env.core.context_of(0), model, Queries(scene.eval_src, scene.eval_rcv),
                          gt)
     steps = np.asarray(info["context"]["step"], np.int64)  # action index of each sample

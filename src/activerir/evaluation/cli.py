@@ -1,4 +1,4 @@
-"""Evaluation sub-commands: ``activerir eval-renderer``."""
+"""Evaluation sub-commands: ``eval-renderer``, ``eval-headroom``, ``eval-agents``, publishing."""
 
 from __future__ import annotations
 
@@ -10,6 +10,7 @@ import numpy as np
 from activerir.data.scene_data import SceneData
 from activerir.env.acoustic_model import AcousticModel, Context
 from activerir.evaluation.agents_eval import EvalAgentsArgs, cmd_eval_agents
+from activerir.evaluation.headroom import HeadroomArgs, cmd_eval_headroom
 from activerir.evaluation.renderer_eval import (
     EvalSettings,
     ModelFactory,
@@ -124,6 +125,8 @@ def cmd_eval_renderer(a: EvalRendererArgs) -> int:
 COMMANDS = {
     "eval-agents": (EvalAgentsArgs, cmd_eval_agents,
                     "run baselines and trained policies on seeded test episodes (Table I)", ()),
+    "eval-headroom": (HeadroomArgs, cmd_eval_headroom,
+                      "does where the samples are taken matter? noise, context size, oracle", ()),
     "eval-renderer": (EvalRendererArgs, cmd_eval_renderer,
                       "evaluate acoustic models over context sizes", ()),
     "publish-weights": (PublishArgs, cmd_publish,

@@ -1,10 +1,12 @@
 """``activerir eval-renderer``: how well an acoustic model predicts RIRs from a context.
 
-Contexts are fixed and seeded: drawn uniformly without replacement over a scene's echo poses
-(the paper's "random with floorplan" setting), for each requested context size; the queries are
-the scene's 60 evaluation queries. Reported per context size: STFT L1 (mean and median over
-queries), RT60, DRR and C50 errors (waveforms from the predicted magnitude and the ground-truth
-phase), the engine's noise floor, and a per-scene breakdown.
+Errors are against the low-noise ground truth (the mean of many independent renders, see
+:mod:`activerir.acoustics.clean`). Contexts are fixed and seeded: drawn uniformly without
+replacement over a scene's echo poses (the paper's "random with floorplan" setting), for each
+requested context size; the queries are the scene's 60 evaluation queries. Reported per context
+size: STFT L1 (mean and median over queries), RT60, DRR and C50 errors (waveforms from the
+predicted magnitude and the ground-truth phase), the engine's noise floor, and a per-scene
+breakdown.
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ from activerir.data.contexts import (
     context_from_indices,
     echo_mags,
     eval_queries,
+    eval_targets,
     random_context_indices,
+    single_render_targets,
 )
 from activerir.data.scene_data import SceneData
 from activerir.env.acoustic_model import AcousticModel, Context
@@ -35,8 +39,8 @@ ModelFactory = Callable[[SceneData, Context | None], AcousticModel]
 def score(pred_mag: np.ndarray, d: SceneData, waveform_metrics: bool = True
           ) -> dict[str, np.ndarray]:
     """Per-query errors of predicted magnitudes (K, 2, F, T) against the evaluation queries."""
-    gt_wave = d.eval_wave.astype(np.float32)
-    gt = stft_mag(gt_wave, d.spec_profile)
+    gt_wave = d.eval_wave.astype(np.float32)  # the phase for the waveform metrics
+    gt = torch.as_tensor(eval_targets(d))  # the low-noise ground truth
     pred = torch.as_tensor(pred_mag, dtype=torch.float32)
     out = {"stft_l1": stft_l1(pred, gt).numpy()}
     if waveform_metrics:
@@ -65,9 +69,17 @@ def _cut(wave: np.ndarray, d: SceneData) -> np.ndarray:
 
 
 def noise_floor(d: SceneData) -> float:
+    """STFT L1 between two single engine renders of the evaluation queries."""
     a = stft_mag(d.noise_wave.astype(np.float32), d.spec_profile)
     b = stft_mag(d.eval_wave.astype(np.float32), d.spec_profile)
     return float(stft_l1(a, b).mean())
+
+
+def single_render_error(d: SceneData) -> float:
+    """STFT L1 of one engine render to the low-noise ground truth: the error of "render once
+    more" as a predictor, which a renderer with a good context should beat."""
+    return float(stft_l1(torch.as_tensor(single_render_targets(d)),
+                         torch.as_tensor(eval_targets(d))).mean())
 
 
 def noise_floor_metrics(d: SceneData) -> dict[str, float]:
@@ -100,6 +112,8 @@ def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSetti
     per_size: dict[int, dict[str, list[float]]] = {}
     per_scene: dict[str, dict[int, float]] = {}
     floors = {d.scene_id: noise_floor(d) for d in scenes}
+    singles = {d.scene_id: single_render_error(d) for d in scenes}
+    residuals = {d.scene_id: float(d.eval_clean.residual().mean()) for d in scenes}
     floor_metrics = ({d.scene_id: noise_floor_metrics(d) for d in scenes}
                      if settings.waveform_metrics else {})
     total = len(scenes) * len(settings.context_sizes) * settings.contexts_per_scene
@@ -139,6 +153,8 @@ def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSetti
         "settings": settings.__dict__,
         "noise_floor_stft_l1": float(statistics.mean(floors.values())),
         "noise_floor_per_scene": floors,
+        "single_render_stft_l1": float(statistics.mean(singles.values())),
+        "gt_residual_stft_l1": float(statistics.mean(residuals.values())),
         "noise_floor_metrics": {k: _finite_mean(np.array([m[k] for m in floor_metrics.values()]))
                                 for k in next(iter(floor_metrics.values()), {})},
         "rows": rows, "per_scene": per_scene,
@@ -164,6 +180,11 @@ def markdown_table(reports: list[dict[str, object]]) -> str:
                          f"{f('drr_error_db', nd=2)} | {f('c50_error_db', nd=2)} |")
     floor = reports[0]["noise_floor_stft_l1"] if reports else float("nan")
     lines.append(f"\nengine noise floor (STFT L1 between two renders): {floor * 1e3:.2f} e-3")
+    if reports and "single_render_stft_l1" in reports[0]:
+        lines.append(f"one engine render against the low-noise ground truth: "
+                     f"{float(reports[0]['single_render_stft_l1']) * 1e3:.2f} e-3; the ground "
+                     f"truth's own remaining noise: "
+                     f"{float(reports[0]['gt_residual_stft_l1']) * 1e3:.2f} e-3")
     fm = reports[0].get("noise_floor_metrics", {}) if reports else {}
     if fm:
         lines.append(f"engine noise floor of the other metrics (a second render scored as a "

@@ -31,6 +31,7 @@ from activerir.models.baselines import MeanEchoModel
 from activerir.models.checkpoint import load_checkpoint
 from activerir.models.fsrir import FSRIR, check_profile, prepare_images
 from activerir.models.naf import NAFConfig, NAFModel, fit_naf
+from activerir.models.sight import horizon_scan
 
 Bounds = tuple[float, float, float, float]
 
@@ -170,7 +171,16 @@ class FSRIRModel:
             memory, pad = self.model.encode_context(None, None, pose, mask, features=feats)
             q_src = torch.as_tensor(queries.src, dtype=torch.float32)[None]  # (1, K, 2)
             q_rcv = torch.as_tensor(queries.rcv, dtype=torch.float32)[None]  # (1, K, 3)
-            pred = self.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv)
+            sight = None
+            if self.model.config.context_sight:
+                cfg = self.model.config
+                depth = torch.as_tensor(np.asarray(context.depth, np.float32))  # (C, H, W)
+                if depth.shape[-2:] != (cfg.image_size, cfg.image_size):  # as prepare_images
+                    depth = torch.nn.functional.interpolate(
+                        depth[:, None], size=(cfg.image_size,) * 2, mode="area")[:, 0]
+                scan = horizon_scan(depth, cfg.max_depth)[None]  # (1, C, W)
+                sight = self.model.query_sight(pose, scan, mask, q_src, q_rcv)
+            pred = self.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight)
             return torch.exp_(pred[0]).numpy()  # (K, 2, F, T) float32
 
 

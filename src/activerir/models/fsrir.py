@@ -29,6 +29,7 @@ from activerir.acoustics.spectrogram import get_profile, log_mag
 from activerir.env.acoustic_model import Context, Queries
 from activerir.models.encoding import PoseEncoding, QueryGeometryEncoding, relative_pose5
 from activerir.models.resnet import NORMS, ResNet, norm2d
+from activerir.models.sight import SIGHT_DIM, horizon_scan, segment_sight
 
 VISUAL, ECHO = 0, 1  # modality tag indices
 
@@ -79,6 +80,13 @@ class FSRIRConfig:
     (:class:`~activerir.models.encoding.QueryGeometryEncoding`); not in FS-RIR, which gives
     the decoder the five relative pose numbers only. Checkpoints from before this field load
     with False"""
+    context_sight: bool = True
+    """also give each query what the context's depth views saw along its source-receiver
+    segment: fractions seen free, hidden and unseen, and whether the line of sight was seen
+    clear (:func:`~activerir.models.sight.segment_sight`); not in FS-RIR. Needs the visual
+    input. Checkpoints from before this field load with False"""
+    sight_points: int = 16
+    """points sampled along each query's segment for ``context_sight``"""
     dec_start: tuple[int, int] = (8, 5)
     """(freq, time) grid the spectrogram decoder starts from"""
     dec_channels: tuple[int, ...] = (32, 16, 8)
@@ -109,6 +117,9 @@ class FSRIRConfig:
         if len(self.enc_widths) != len(self.enc_blocks):
             raise ValueError(f"enc_widths {self.enc_widths} and enc_blocks {self.enc_blocks} "
                              "need one entry per stage")
+        if self.context_sight and not self.use_visual:
+            raise ValueError("context_sight reads the context's depth views: it needs "
+                             "use_visual=True")
         if len(self.dec_channels) < 1 or self.dec_out_upsample < 1:
             raise ValueError(f"dec_channels {self.dec_channels} needs the start channels and "
                              f"dec_out_upsample {self.dec_out_upsample} must be >= 1")
@@ -128,7 +139,7 @@ class FSRIRConfig:
                           pose_freqs=(1.0, 0.1, 0.01, 0.001), heading_harmonics=4,
                           dec_start=(4, 4), dec_channels=(64, 64, 64, 32, 32, 16, 16),
                           dec_out_kernel=3, dec_out_upsample=1, query_geometry=False,
-                          early_frames=0),
+                          early_frames=0, context_sight=False),
             "tiny": dict(image_size=32, enc_widths=(8, 16), enc_blocks=(1, 1), enc_stem_kernel=3,
                          d_model=32, n_heads=2, enc_layers=1, dec_layers=1, ffn=64,
                          dec_channels=(16, 8, 8)),
@@ -228,6 +239,7 @@ class FSRIR(nn.Module):
         self.query_geo = (QueryGeometryEncoding(cfg.pose_freqs, cfg.heading_harmonics)
                           if cfg.query_geometry else None)
         q_dim = self.pose_enc.out_dim + (self.query_geo.out_dim if self.query_geo else 0)
+        q_dim += SIGHT_DIM if cfg.context_sight else 0
         self.query_proj = nn.Linear(q_dim, cfg.d_model)
         enc_layer = nn.TransformerEncoderLayer(cfg.d_model, cfg.n_heads, cfg.ffn, cfg.dropout,
                                                batch_first=True)
@@ -283,7 +295,21 @@ class FSRIR(nn.Module):
             raise ValueError("every batch item needs at least one context sample, at index 0 "
                              f"(ctx_mask[:, 0] = {ctx_mask[:, 0].tolist()})")
         memory, pad = self.encode_context(ctx_rgbd, ctx_echo, ctx_pose, ctx_mask)
-        return self.decode_queries(memory, pad, ctx_pose[:, 0], q_src, q_rcv)
+        sight = None
+        if cfg.context_sight:
+            if ctx_rgbd is None:
+                raise ValueError("this renderer reads what its context saw: pass ctx_rgbd")
+            scan = horizon_scan(ctx_rgbd[:, :, 3].float() * cfg.max_depth, cfg.max_depth)
+            sight = self.query_sight(ctx_pose, scan, ctx_mask, q_src, q_rcv)
+        return self.decode_queries(memory, pad, ctx_pose[:, 0], q_src, q_rcv, sight)
+
+    def query_sight(self, ctx_pose: torch.Tensor, ctx_scan: torch.Tensor, ctx_mask: torch.Tensor,
+                    q_src: torch.Tensor, q_rcv: torch.Tensor) -> torch.Tensor:
+        """(B, K, SIGHT_DIM) what the context saw along each query's segment (``ctx_scan``
+        (B, C, W) from :func:`~activerir.models.sight.horizon_scan`)."""
+        cfg = self.config
+        return segment_sight(ctx_pose, ctx_scan, ctx_mask, q_src, q_rcv,
+                             points=cfg.sight_points, max_depth=cfg.max_depth)
 
     def encode_features(self, ctx_rgbd: torch.Tensor | None, ctx_echo: torch.Tensor
                         ) -> dict[str, torch.Tensor]:
@@ -335,13 +361,21 @@ class FSRIR(nn.Module):
         return self.encoder(ctx, src_key_padding_mask=pad), pad  # (B, M*C, d)
 
     def decode_queries(self, memory: torch.Tensor, pad: torch.Tensor, ref: torch.Tensor,
-                       q_src: torch.Tensor, q_rcv: torch.Tensor) -> torch.Tensor:
+                       q_src: torch.Tensor, q_rcv: torch.Tensor,
+                       sight: torch.Tensor | None = None) -> torch.Tensor:
         """(B, K, 2, F, T) log magnitude for queries (B, K, 2) / (B, K, 3) against an encoded
-        context; ``ref`` (B, 3) is the first context pose."""
+        context; ``ref`` (B, 3) is the first context pose; ``sight`` (B, K, SIGHT_DIM) from
+        :meth:`query_sight` when the config has ``context_sight``."""
         b, k = q_src.shape[:2]
         q_in = self.pose_enc(relative_pose5(q_src, q_rcv, ref))  # (B, K, P)
         if self.query_geo is not None:
             q_in = torch.cat([q_in, self.query_geo(q_src, q_rcv)], dim=-1)  # (B, K, P + G)
+        if self.config.context_sight:
+            if sight is None or tuple(sight.shape) != (b, k, SIGHT_DIM):
+                raise ValueError(f"this renderer reads what its context saw: pass sight "
+                                 f"(B, K, {SIGHT_DIM}) = {(b, k, SIGHT_DIM)} from query_sight, "
+                                 f"got {None if sight is None else tuple(sight.shape)}")
+            q_in = torch.cat([q_in, sight.to(q_in.dtype)], dim=-1)  # (B, K, P + G + 4)
         q = self.query_proj(q_in)  # (B, K, d)
         # each query may attend to itself only: no query-query interaction
         only_self = ~torch.eye(k, dtype=torch.bool, device=q.device)  # (K, K) True = blocked
@@ -425,7 +459,7 @@ def check_profile(config: FSRIRConfig, spec_profile: str) -> None:
 
 
 #: Fields added after checkpoints were written, with the value that reproduces those checkpoints.
-_LEGACY_DEFAULTS = {"query_geometry": False, "early_frames": 0}
+_LEGACY_DEFAULTS = {"query_geometry": False, "early_frames": 0, "context_sight": False}
 
 
 def config_from_dict(d: dict) -> FSRIRConfig:

@@ -29,7 +29,7 @@ from scipy.sparse.csgraph import connected_components
 from activerir.scenes.materials import LABEL_MATERIALS, LABELS, label_index
 from activerir.scenes.scene import Box, Room, Scene, box_faces
 
-GENERATOR_VERSION = 1
+GENERATOR_VERSION = 2  # 2: rooms draw an acoustic character (soft, medium, hard)
 KINDS: tuple[str, ...] = ("apartment", "house", "office")
 ROOM_KINDS: tuple[str, ...] = ("living", "kitchen", "dining", "bedroom", "bathroom", "office",
                                "meeting", "lobby", "hallway")
@@ -698,6 +698,44 @@ def _draw_materials(rng: np.random.Generator, plans: list[_Plan], scene_kind: st
     return per_label, floor_of, wall_of
 
 
+#: The surfaces a room of each acoustic character draws from: (floors, walls, ceilings).
+#: A furnished bedroom under an absorbing ceiling and a tiled bathroom differ several-fold in
+#: reverberation time; that spread within one home is what makes an echo in a room tell
+#: something about that room (scene-wide ceilings made every room sound alike).
+ROOM_CHARACTERS: dict[str, tuple[tuple[str, ...], tuple[str, ...], tuple[str, ...]]] = {
+    "soft": (("carpet", "heavy_carpet"), ("gypsum", "wood_panel", "plaster"),
+             ("acoustic_tile", "perforated_gypsum")),
+    "medium": (("wood_floor", "linoleum", "carpet"), ("gypsum", "plaster", "brick"),
+               ("ceiling_plasterboard", "acoustic_tile", "plaster")),
+    "hard": (("tile_floor", "marble", "concrete_floor"),
+             ("painted_block", "concrete", "plaster", "brick"),
+             ("plaster", "concrete", "ceiling_plasterboard")),
+}
+#: P(soft, medium, hard) of each room kind.
+_CHARACTER_ODDS: dict[str, tuple[float, float, float]] = {
+    "bedroom": (0.6, 0.3, 0.1), "living": (0.35, 0.4, 0.25), "office": (0.4, 0.4, 0.2),
+    "meeting": (0.5, 0.3, 0.2), "dining": (0.2, 0.4, 0.4), "kitchen": (0.0, 0.25, 0.75),
+    "bathroom": (0.0, 0.0, 1.0), "lobby": (0.1, 0.3, 0.6), "hallway": (0.1, 0.3, 0.6),
+}
+
+
+def _draw_room_acoustics(seed: int, plans: list[_Plan]
+                         ) -> tuple[list[str], list[str], list[str], list[str]]:
+    """Per-room character, floor, wall and ceiling materials, from a random stream of their own
+    (so the layout and furniture of a seed do not depend on them)."""
+    rng = np.random.default_rng([int(seed), 0xAC])
+    names = tuple(ROOM_CHARACTERS)
+    character, floor_of, wall_of, ceiling_of = [], [], [], []
+    for p in plans:
+        c = names[int(rng.choice(len(names), p=_CHARACTER_ODDS[p.kind]))]
+        floors, walls, ceilings = ROOM_CHARACTERS[c]
+        character.append(c)
+        floor_of.append(_choice(rng, floors))
+        wall_of.append(_choice(rng, walls))
+        ceiling_of.append(_choice(rng, ceilings))
+    return character, floor_of, wall_of, ceiling_of
+
+
 @dataclass(frozen=True)
 class _Item:
     """A furniture item: box label, size ranges (along its wall, across, up), placement."""
@@ -996,7 +1034,8 @@ def _check_area(area: tuple[float, float]) -> tuple[float, float]:
 
 
 def generate_scene(seed: int, *, kind: str | None = None,
-                   area: tuple[float, float] | None = None, name: str | None = None) -> Scene:
+                   area: tuple[float, float] | None = None, name: str | None = None,
+                   room_acoustics: bool = True) -> Scene:
     """A procedural apartment, house or office, the same for the same arguments.
 
     Args:
@@ -1006,6 +1045,9 @@ def generate_scene(seed: int, *, kind: str | None = None,
             of the kind). The floor area is the footprint inside the outer walls' centre lines,
             which is what ``Scene.floor_area`` measures.
         name: the scene name (default ``<kind>-<seed>``).
+        room_acoustics: each room draws an acoustic character (soft, medium or hard; see
+            ``ROOM_CHARACTERS``) and its floor, wall and ceiling from it; False gives generator
+            version 1's materials (one ceiling for the scene). The layout is the same either way.
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
@@ -1043,12 +1085,16 @@ def generate_scene(seed: int, *, kind: str | None = None,
         raise RuntimeError(f"seed {seed}: no valid {kind} layout with floor area in [{lo}, {hi}] "
                            f"m^2 after {_ATTEMPTS} draws; try another seed or a wider range")
 
-    per_label, floor_of, wall_of = _draw_materials(rng, plans, kind)
+    per_label, floor_of, wall_of = _draw_materials(rng, plans, kind)  # also keeps rng's stream
+    ceiling_of = [per_label["ceiling"]] * len(plans)
+    character = ["scene"] * len(plans)
+    if room_acoustics:
+        character, floor_of, wall_of, ceiling_of = _draw_room_acoustics(seed, plans)
     b = _Builder()
     for i, p in enumerate(plans):
         for r in p.rects:
             b.quad(r, 0.0, "floor", floor_of[i], up=True)
-            b.quad(r, h, "ceiling", per_label["ceiling"], up=False)
+            b.quad(r, h, "ceiling", ceiling_of[i], up=False)
     for k, lo3, hi3, _solid in pieces:
         run = runs[k]
         low = wall_of[run.low] if run.low >= 0 else wall_of[run.high]
@@ -1082,7 +1128,8 @@ def generate_scene(seed: int, *, kind: str | None = None,
         "floor_area": total, "footprint": [w, d], "area_range": [lo, hi],
         "doorways": meta_doors, "windows": meta_windows,
         "nav_spacing": 1.0, "nav_offset": NAV_OFFSET,
-        "materials": {"label": per_label, "room_floor": floor_of, "room_wall": wall_of},
+        "materials": {"label": per_label, "room_floor": floor_of, "room_wall": wall_of,
+                      "room_ceiling": ceiling_of, "room_character": character},
     }
     return Scene(
         name=name or f"{kind}-{seed}", vertices=np.concatenate(b.verts),
