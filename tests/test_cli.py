@@ -80,6 +80,9 @@ def test_show_scene_writes_a_picture(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("args", "match"), [
     (["--source=-5,-5", "--receiver=1.5,1.5,0"], r"source \(-5\.0, -5\.0\) is outside"),
+    # regression (issue 12): a negative value as its own argument was taken for an option
+    (["--source", "-0.05,2.5", "--receiver", "1.5,1.5,0"], r"source \(-0\.05, 2\.5\) is"),
+    (["--source", "1.5,1.5", "--receiver", "-3,1.5,-90"], r"receiver \(-3\.0, 1\.5\) is outside"),
     (["--source=nan,1.5", "--receiver=1.5,1.5,0"], "source .*nan.* not finite"),
     (["--source=1.5,1.5", "--receiver=3.5,3.5,nan"], "heading nan"),
     (["--source=1.5,1.5", "--receiver=1.5,1.5"], "X,Y,THETA_DEG"),

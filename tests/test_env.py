@@ -242,14 +242,16 @@ def test_coverage_reward_is_the_relative_area_increase(scenes, tables):
 
 
 def _query_errors_of(scene, echo_index: np.ndarray, k: int = 60) -> np.ndarray:
-    """(k,) NearestEchoModel's STFT L1 on the first k pool queries, from the raw dataset."""
+    """(k,) NearestEchoModel's STFT L1 on the first k evaluation queries against their
+    low-noise ground truth (the reward's fixed queries), from the raw dataset."""
     prof = scene.spec_profile
     echoes = scene.echo.reshape(-1, 2, scene.echo.shape[-1])[echo_index].astype(np.float32)
     ctx = Context(poses=scene.echo_poses[echo_index], echo_mag=stft_mag(echoes, prof).numpy(),
                   rgb=scene.rgb.reshape(-1, *scene.rgb.shape[2:])[echo_index],
                   depth=scene.depth.reshape(-1, *scene.depth.shape[2:])[echo_index])
-    pred = NearestEchoModel(prof).predict(ctx, Queries(scene.pool_src[:k], scene.pool_rcv[:k]))
-    gt = stft_mag(scene.pool_wave[:k].astype(np.float32), prof).numpy()
+    pred = NearestEchoModel(prof).predict(ctx, Queries(scene.eval_src[:k], scene.eval_rcv[:k]))
+    # the mean of the build's independent renders, from the two stored half-means
+    gt = 0.5 * (scene.eval_mag_a.astype(np.float32) + scene.eval_mag_b.astype(np.float32))[:k]
     return np.abs(pred - gt).mean(axis=(1, 2, 3))
 
 
@@ -311,7 +313,7 @@ def test_local_acoustic_reward_uses_the_query_nearest_the_sample(scenes, tables)
     env = make_env(scenes, tables, reward={"scope": "local"})
     _, info = env.reset(seed=6)
     scene = next(s for s in scenes if s.scene_id == info["scene_id"])
-    rcv = scene.pool_rcv[:60]
+    rcv = scene.eval_rcv[:60]  # the reward's fixed queries
     prev, gains = None, []
     for a in (FWD_S, FWD_S, LEFT_S, FWD_S, RIGHT_S, FWD_S):
         _, _, _, _, info = env.step(a)

@@ -10,7 +10,7 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from activerir.scenes.generator import generate_scene
+from activerir.scenes.generator import ROOM_CHARACTERS, generate_scene
 from activerir.scenes.materials import LABEL_MATERIALS, LABELS, label_index
 from activerir.scenes.navgrid import HEADING_STEPS, build_navgrid
 from activerir.scenes.splits import DEFAULT_SIZES, SPLITS, split_specs
@@ -99,7 +99,10 @@ def test_every_face_has_a_label_and_a_plausible_material(scenes) -> None:
         labels = np.array(LABELS)[s.face_label]
         mats = np.array(s.materials)[s.face_material]
         for lab, mat in set(zip(labels.tolist(), mats.tolist(), strict=True)):
-            assert mat in LABEL_MATERIALS[lab], (s.name, lab, mat)
+            surfaces = ("floor", "wall", "ceiling")
+            by_room = {m for c in ROOM_CHARACTERS.values() for m in c[surfaces.index(lab)]} \
+                if lab in surfaces else set()
+            assert mat in set(LABEL_MATERIALS[lab]) | by_room, (s.name, lab, mat)
         for lab in ("floor", "wall", "ceiling"):
             assert (labels == lab).any(), (s.name, lab)
         assert len(set(labels.tolist()) & set(FURNITURE)) >= 6, s.name
@@ -216,3 +219,33 @@ def test_bad_split_input_names_the_value() -> None:
     for n in (0, -3, 10_001, 2.0):
         with pytest.raises(ValueError, match="num_scenes"):
             split_specs("train", n)  # type: ignore[arg-type]
+
+
+def test_rooms_of_one_home_differ_acoustically(scenes) -> None:
+    """Each room draws a character (soft, medium, hard) and its floor, wall and ceiling from it:
+    wet rooms are hard, and a home mixes absorbing and reflective rooms (a scene-wide ceiling
+    made every room sound alike, so a sample in one room told nothing about another)."""
+    from activerir.scenes.materials import get_material
+
+    mixed = 0
+    for s in scenes:
+        m = s.meta["materials"]
+        chars = m["room_character"]
+        assert len(chars) == len(s.rooms) == len(m["room_ceiling"]) == len(m["room_floor"])
+        for room, c, ceil, floor in zip(s.rooms, chars, m["room_ceiling"], m["room_floor"],
+                                        strict=True):
+            assert ceil in ROOM_CHARACTERS[c][2] and floor in ROOM_CHARACTERS[c][0]
+            if room.kind == "bathroom":
+                assert c == "hard"
+        absorb = [get_material(f).mean_absorption + get_material(c).mean_absorption
+                  for f, c in zip(m["room_floor"], m["room_ceiling"], strict=True)]
+        mixed += max(absorb) > 4 * min(absorb)
+    assert mixed >= len(scenes) // 2, mixed
+
+
+def test_room_acoustics_off_keeps_the_layout_and_one_ceiling() -> None:
+    a = generate_scene(5, kind="apartment")
+    b = generate_scene(5, kind="apartment", room_acoustics=False)
+    assert [r.rects for r in a.rooms] == [r.rects for r in b.rooms]
+    assert a.furniture == b.furniture
+    assert len(set(b.meta["materials"]["room_ceiling"])) == 1

@@ -16,7 +16,8 @@ from activerir.env import Context, NearestEchoModel, Queries
 
 
 def final_error(scene, echo_index: list[int]) -> float:
-    """NearestEchoModel's STFT L1 on the scene's evaluation queries, from the raw dataset."""
+    """NearestEchoModel's STFT L1 on the scene's evaluation queries against their low-noise
+    ground truth (the mean of the two stored half-means), from the raw dataset."""
     prof = scene.spec_profile
     idx = np.asarray(echo_index)
     echoes = scene.echo.reshape(-1, 2, scene.echo.shape[-1])[idx].astype(np.float32)
@@ -24,7 +25,8 @@ def final_error(scene, echo_index: list[int]) -> float:
                   rgb=scene.rgb.reshape(-1, *scene.rgb.shape[2:])[idx],
                   depth=scene.depth.reshape(-1, *scene.depth.shape[2:])[idx])
     pred = NearestEchoModel(prof).predict(ctx, Queries(scene.eval_src, scene.eval_rcv))
-    return float(np.abs(pred - stft_mag(scene.eval_wave.astype(np.float32), prof).numpy()).mean())
+    gt = 0.5 * (scene.eval_mag_a.astype(np.float32) + scene.eval_mag_b.astype(np.float32))
+    return float(np.abs(pred - gt).mean())
 
 
 def test_rollout_command_runs_every_baseline(tiny_root, tiny_data, tmp_path, capsys):

@@ -74,7 +74,9 @@ def test_import_renders_rirs_within_the_noise_floor(scenes: tuple[Scene, Scene, 
     roundtrip = 0.5 * float(stft_l1(first, imp).mean() + stft_l1(second, imp).mean())
     assert floor > 0
     assert roundtrip <= SPREAD * floor, (roundtrip, floor)
-    # The comparison can tell: the same mesh with every surface gypsum sounds different.
-    wrong = Scene.from_mesh(obj, {"": "wall.gypsum"})
+    # The comparison can tell: the same mesh with every surface painted block (hard) sounds
+    # different. (Not gypsum: since rooms draw soft, medium and hard finishes, an all-gypsum
+    # flat is about 2.2x the noise floor from the generated one.)
+    wrong = Scene.from_mesh(obj, {"": "wall.painted_block"})
     off = stft_mag(AcousticSimulator(wrong, cfg).render(src, rcv))
     assert float(stft_l1(first, off).mean()) > 3 * floor

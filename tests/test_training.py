@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 
+import numpy as np
 import pytest
 import torch
 
@@ -86,6 +87,13 @@ def test_noise_floor_covers_every_metric(tiny_data):
     d = tiny_data["test"][0]
     fm = noise_floor_metrics(d)
     assert set(fm) == {"stft_l1", "rt60_error_s", "drr_error_db", "c50_error_db"}
-    # the second render scored as a prediction is exactly the STFT noise floor
-    assert fm["stft_l1"] == pytest.approx(noise_floor(d), rel=1e-5)
+    # the second render scored as a prediction against the low-noise ground truth: closer to
+    # it than to another single render (the noise floor)
+    from activerir.acoustics.spectrogram import stft_mag
+    from activerir.data.contexts import eval_targets
+
+    second = stft_mag(d.noise_wave.astype(np.float32), d.spec_profile).numpy()
+    assert fm["stft_l1"] == pytest.approx(float(np.abs(second - eval_targets(d)).mean()),
+                                          rel=1e-5)
+    assert 0 < fm["stft_l1"] < noise_floor(d)
     assert 0 < fm["drr_error_db"] < 20 and 0 < fm["c50_error_db"] < 20

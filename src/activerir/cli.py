@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import re
 import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -134,22 +135,34 @@ COMMANDS: dict[str, tuple[type, Callable[..., int], str, tuple[str, ...]]] = {
 
 
 def _register_extra() -> None:
-    """Sub-commands of later pipeline stages, added when their modules exist."""
+    """Sub-commands of the later pipeline stages. Imported here, not at the top, so that the
+    light commands start fast; a broken import fails loudly instead of hiding its commands."""
     import importlib
 
     for mod in ("activerir.bench", "activerir.agents.cli", "activerir.training.cli",
                 "activerir.evaluation.cli"):
-        try:
-            m = importlib.import_module(mod)
-        except ModuleNotFoundError as exc:
-            if exc.name and exc.name.startswith("activerir"):
-                continue
-            raise
-        COMMANDS.update(m.COMMANDS)
+        COMMANDS.update(importlib.import_module(mod).COMMANDS)
+
+
+_NEGATIVE_VALUE = re.compile(r"-\.?\d[\d.,eE+-]*")
+
+
+def join_negative_values(argv: list[str]) -> list[str]:
+    """``--source -0.05,2.5`` as ``--source=-0.05,2.5``: argparse takes a value that starts with
+    '-' and is not a plain number for an option and fails with "expected one argument"."""
+    out: list[str] = []
+    for tok in argv:
+        prev = out[-1] if out else ""
+        if _NEGATIVE_VALUE.fullmatch(tok) and prev.startswith("--") and "=" not in prev:
+            out[-1] = f"{prev}={tok}"
+        else:
+            out.append(tok)
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     _register_extra()
+    argv = join_negative_values(list(sys.argv[1:] if argv is None else argv))
     parser = argparse.ArgumentParser(prog="activerir", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     for name, (cls, _fn, help_text, positional) in COMMANDS.items():

@@ -57,6 +57,7 @@ class TrainRendererArgs:
     """activerir train-renderer"""
 
     preset: str = "cpu"  # FS-RIR preset: cpu, paper or tiny
+    context_sight: str = "preset"  # on, off, or preset: read what the context saw along queries
     data_profile: str = "cpu"  # dataset profile to train on: tiny, cpu or paper
     root: str = "data"  # dataset root
     out: str = "runs/fsrir-cpu"  # run folder: checkpoints, logs, config
@@ -65,6 +66,7 @@ class TrainRendererArgs:
     min_context: int = 1  # smallest context drawn
     max_context: int = 20  # largest context drawn (up to 100 for the context-size experiment)
     queries: int = 60  # queries per datapoint
+    clean_fraction: float = 0.0  # of them from the scene's eval queries, low-noise targets
     lr: float = 1e-4  # Adam learning rate
     grad_clip: float = 1.0  # gradient norm clip (0: off)
     seed: int = 0  # run seed
@@ -113,7 +115,8 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
     val = load_split("val", a.data_profile, a.root, a.num_val_scenes)
     spec_profile = train[0].spec_profile
     sampler = ContextSampler(train, min_context=a.min_context, max_context=a.max_context,
-                             queries=a.queries, seed=a.seed * 1000 + info.rank)
+                             queries=a.queries, seed=a.seed * 1000 + info.rank,
+                             clean_fraction=a.clean_fraction)
 
     def make_opt(params):  # noqa: ANN001, ANN202
         return torch.optim.Adam(params, lr=a.lr)
@@ -127,7 +130,11 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
         if str(info.rank) in states:
             sampler.load_state(states[str(info.rank)])
     else:
-        cfg = FSRIRConfig.preset_config(a.preset)
+        if a.context_sight not in ("on", "off", "preset"):
+            raise ValueError(f"--context-sight {a.context_sight!r}: expected on, off or preset")
+        overrides = ({} if a.context_sight == "preset"
+                     else {"context_sight": a.context_sight == "on"})
+        cfg = FSRIRConfig.preset_config(a.preset, **overrides)
         model = FSRIR(cfg)
         model.check_compatible(spec_profile)
         if a.init_from:

@@ -1,7 +1,8 @@
 """Renderer training data: random contexts and queries drawn from the per-scene dataset.
 
 As FS-RIR trains: a context of ``c`` samples (c uniform in [min, max]) drawn uniformly without
-replacement from a scene's echo poses, and ``K`` queries drawn from the scene's training pool.
+replacement from a scene's echo poses, and ``K`` queries drawn from the scene's training pool
+(optionally a fraction of them from its evaluation queries with their low-noise ground truth).
 Spectrograms and network-ready views are computed once per scene at construction, so drawing a
 batch is indexing.
 """
@@ -35,6 +36,9 @@ class SceneTensors:
     pool_src: torch.Tensor  # (Q, 2)
     pool_rcv: torch.Tensor  # (Q, 3)
     pool_mag: torch.Tensor  # (Q, 2, F, T) float16
+    clean_src: torch.Tensor  # (K, 2) the evaluation queries, with
+    clean_rcv: torch.Tensor  # (K, 3)
+    clean_mag: torch.Tensor  # (K, 2, F, T) float16 their low-noise ground truth
 
     @classmethod
     def from_scene(cls, d: SceneData, max_depth: float = 10.0,
@@ -52,20 +56,31 @@ class SceneTensors:
                    rgbd=rgbd.to(torch.float16),
                    pool_src=torch.as_tensor(d.pool_src, dtype=torch.float32),
                    pool_rcv=torch.as_tensor(d.pool_rcv, dtype=torch.float32),
-                   pool_mag=pool_mag)
+                   pool_mag=pool_mag,
+                   clean_src=torch.as_tensor(d.eval_src, dtype=torch.float32),
+                   clean_rcv=torch.as_tensor(d.eval_rcv, dtype=torch.float32),
+                   clean_mag=torch.as_tensor(d.eval_clean.mean).to(torch.float16))
 
 
 class ContextSampler:
     """Draws training batches: (context, queries, targets) from random scenes."""
 
     def __init__(self, scenes: list[SceneData], *, min_context: int = 1, max_context: int = 20,
-                 queries: int = 60, seed: int = 0, max_depth: float = 10.0) -> None:
+                 queries: int = 60, seed: int = 0, max_depth: float = 10.0,
+                 clean_fraction: float = 0.0) -> None:
         if not scenes:
             raise ValueError("ContextSampler needs at least one scene")
         if not 1 <= min_context <= max_context:
             raise ValueError(f"context sizes must satisfy 1 <= min ({min_context}) <= max "
                              f"({max_context})")
+        if not 0.0 <= clean_fraction <= 1.0:
+            raise ValueError(f"clean_fraction {clean_fraction} must lie in [0, 1]")
         self.scenes = [SceneTensors.from_scene(d, max_depth) for d in scenes]
+        # Queries per datapoint taken from the scene's evaluation queries with their low-noise
+        # ground truth instead of the single-render pool. L1 on single renders teaches the
+        # median of each bin's render-to-render scatter, which lies below its mean (the
+        # low-noise ground truth) in the noise-filled tail.
+        self.clean_queries = int(round(clean_fraction * queries))
         self.min_context, self.max_context, self.queries = min_context, max_context, queries
         self.rng = np.random.default_rng(seed)
 
@@ -86,8 +101,10 @@ class ContextSampler:
             n_pose = len(s.poses)
             c = int(rng.integers(self.min_context, min(cmax, n_pose) + 1))
             ctx = torch.as_tensor(rng.choice(n_pose, size=c, replace=False))
-            q = torch.as_tensor(rng.integers(len(s.pool_src), size=self.queries))
-            items.append((s, ctx, q))
+            n_pool = self.queries - self.clean_queries
+            q = torch.as_tensor(rng.integers(len(s.pool_src), size=n_pool))
+            qc = torch.as_tensor(rng.integers(len(s.clean_src), size=self.clean_queries))
+            items.append((s, ctx, q, qc))
         spec = items[0][0].echo_log.shape[1:]
         img = items[0][0].rgbd.shape[1:]
         out = {
@@ -99,13 +116,13 @@ class ContextSampler:
             "q_rcv": torch.zeros(batch, self.queries, 3),
             "target": torch.zeros(batch, self.queries, *spec),
         }
-        for b, (s, ctx, q) in enumerate(items):
+        for b, (s, ctx, q, qc) in enumerate(items):
             c = len(ctx)
             out["ctx_rgbd"][b, :c] = s.rgbd[ctx].float()
             out["ctx_echo"][b, :c] = s.echo_log[ctx].float()
             out["ctx_pose"][b, :c] = s.poses[ctx]
             out["ctx_mask"][b, :c] = True
-            out["q_src"][b] = s.pool_src[q]
-            out["q_rcv"][b] = s.pool_rcv[q]
-            out["target"][b] = s.pool_mag[q].float()
+            out["q_src"][b] = torch.cat([s.pool_src[q], s.clean_src[qc]])
+            out["q_rcv"][b] = torch.cat([s.pool_rcv[q], s.clean_rcv[qc]])
+            out["target"][b] = torch.cat([s.pool_mag[q], s.clean_mag[qc]]).float()
         return out
