@@ -415,3 +415,48 @@ def test_regression_second_render_is_an_independent_monte_carlo_draw() -> None:
     # a listener count seen before reuses its context (no growth per call)
     sim.render(src[:1], rcv[:1])
     assert sorted(sim._contexts) == [1, 2]
+
+
+def test_regression_unclosed_simulator_leaves_no_resource_warning() -> None:
+    """A simulator that was never closed left a ResourceWarning about an unclosed file (the
+    temporary file that catches the engine's C++ output) when it was collected (issue 12).
+    A finaliser closes it now; ``with`` and ``close()`` (idempotent) close it at once."""
+    import gc
+
+    scene = shoebox((4, 3, 2.5), **SOFT)
+    config = EngineConfig(indirect_rays=50, length=500)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sim = AcousticSimulator(scene, config)
+        sim.render(np.array([[1.0, 1.0]]), np.array([[3.0, 2.0, 0.0]]))
+        del sim
+        gc.collect()
+    assert not [w for w in caught if issubclass(w.category, ResourceWarning)], \
+        [str(w.message) for w in caught]
+    with AcousticSimulator(scene, config) as sim:
+        sim.echoes(np.array([[1.0, 1.0, 0.0]]))
+    assert sim._out._file.closed
+    sim.close()  # again: nothing happens
+    with pytest.raises(EngineError, match="was closed"):
+        sim.echoes(np.array([[1.0, 1.0, 0.0]]))
+
+
+def test_regression_leak_warning_does_not_depend_on_the_thread_count() -> None:
+    """With one engine thread a single render of a leaky mesh warned; with several it did not,
+    because several-thread readings can be racy and the warning waited for 4 engine calls
+    (issue 12). A low reading from fewer calls is now measured again with one thread."""
+    closed = shoebox((6, 5, 3), **SOFT)
+    keep = np.ones(len(closed.faces), bool)
+    keep[[2, 3]] = False  # no ceiling
+    leaky = Scene("leaky", closed.vertices, closed.faces[keep], closed.face_label[keep],
+                  closed.face_material[keep], closed.materials)
+    src, rcv = np.array([[1.0, 1.0]]), np.array([[4.0, 3.0, 0.0]])
+    for threads in (1, 2):
+        config = EngineConfig(length=500, threads=threads)
+        with AcousticSimulator(leaky, config) as sim, pytest.warns(
+                RuntimeWarning, match=r"efficiency 0\.\d+.*holes"):
+            sim.render(src, rcv)
+        with AcousticSimulator(closed, config) as sim, warnings.catch_warnings():
+            warnings.simplefilter("error")
+            for _ in range(3):  # single renders, each a new chance of a racy reading
+                sim.render(src, rcv)

@@ -71,3 +71,18 @@ def test_bad_scene_arrays_are_rejected():
     with pytest.raises(KeyError, match="known materials"):
         Scene(name="bad", vertices=s.vertices, faces=s.faces, face_label=s.face_label,
               face_material=s.face_material, materials=("vibranium",) * 3)
+
+
+def test_regression_missing_npz_is_reported_as_missing_npz(tmp_path):
+    """``Scene.load`` read the .json sidecar first, so a scene whose .npz was missing was
+    reported as a missing .json (issue 12). Each missing file is named now."""
+    p = shoebox((3, 3, 2.5)).save(tmp_path / "room")
+    p.unlink()
+    with pytest.raises(FileNotFoundError, match=r"arrays file .*room\.npz is missing"):
+        Scene.load(p)
+    with pytest.raises(FileNotFoundError, match=r"room\.npz is missing"):
+        Scene.load(tmp_path / "room.json")
+    q = shoebox((3, 3, 2.5)).save(tmp_path / "other")
+    q.with_suffix(".json").unlink()
+    with pytest.raises(FileNotFoundError, match=r"sidecar file .*other\.json is missing"):
+        Scene.load(q)

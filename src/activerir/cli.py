@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import re
 import sys
 from collections.abc import Callable, Iterator
@@ -38,6 +39,7 @@ class ShowSceneArgs:
     out: str = "scene.png"  # output PNG
     profile: str = "cpu"  # dataset profile whose scenes are meant (tiny names differ)
     views: int = 4  # sample RGB-D views to show
+    label_map: str | None = None  # JSON file, mesh category substring -> "label.material"
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,7 @@ class RirArgs:
     profile: str = "cpu"  # dataset profile: sets engine rays and RIR length
     rays: int | None = None  # indirect rays (default: the profile's)
     seconds: float = 1.0  # RIR length written
+    label_map: str | None = None  # JSON file, mesh category substring -> "label.material"
 
 
 @dataclass(frozen=True)
@@ -86,9 +89,11 @@ def cmd_build_data(a: BuildDataArgs) -> int:
 def _user_errors(command: str) -> Iterator[None]:
     """Bad input (an unknown scene, a pose off the floor, NaN) ends the command with its
     message and exit status 1 instead of a traceback."""
+    from activerir.io import StaleFileError
+
     try:
         yield
-    except (ValueError, KeyError, FileNotFoundError) as exc:
+    except (ValueError, KeyError, OSError, StaleFileError) as exc:
         msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
         raise SystemExit(f"activerir {command}: error: {msg}") from exc
 
@@ -98,7 +103,7 @@ def cmd_show_scene(a: ShowSceneArgs) -> int:
     from activerir.vision.show import show_scene
 
     with _user_errors("show-scene"):
-        scene = resolve_scene(a.scene, profile=a.profile)
+        scene = resolve_scene(a.scene, profile=a.profile, label_map=a.label_map)
         path = show_scene(scene, a.out, views=a.views)
     print(f"wrote {path}")
     return 0
@@ -112,7 +117,7 @@ def cmd_rir(a: RirArgs) -> int:
         raise SystemExit(f"activerir rir: error: need --source X,Y and --receiver X,Y,THETA_DEG, "
                          f"got --source {a.source} --receiver {a.receiver}")
     with _user_errors("rir"):
-        scene = resolve_scene(a.scene, profile=a.profile)
+        scene = resolve_scene(a.scene, profile=a.profile, label_map=a.label_map)
         path = render_rir_wav(scene, a.source, a.receiver, a.out, profile=a.profile,
                               rays=a.rays, seconds=a.seconds)
     print(f"wrote {path}")
@@ -140,7 +145,7 @@ def _register_extra() -> None:
     import importlib
 
     for mod in ("activerir.bench", "activerir.agents.cli", "activerir.training.cli",
-                "activerir.evaluation.cli"):
+                "activerir.evaluation.cli", "activerir.product.cli"):
         COMMANDS.update(importlib.import_module(mod).COMMANDS)
 
 
@@ -170,9 +175,15 @@ def main(argv: list[str] | None = None) -> int:
         add_dataclass_args(p, cls, positional)
     ns = parser.parse_args(argv)
     cls, fn, _, _ = COMMANDS[ns.command]
-    cfg = from_args(cls, ns)
+    with _user_errors(ns.command):
+        cfg = from_args(cls, ns)  # a config's own checks (__post_init__) name bad values
     _print_config(ns.command, cfg)
-    return fn(cfg)
+    if os.environ.get("ACTIVERIR_TRACEBACK"):
+        return fn(cfg)
+    # Bad input found deep inside a command (a missing checkpoint, a negative budget) ends
+    # with its message and exit status 1, not a traceback; ACTIVERIR_TRACEBACK=1 shows it.
+    with _user_errors(ns.command):
+        return fn(cfg)
 
 
 if __name__ == "__main__":

@@ -22,11 +22,18 @@ _COMMENT = re.compile(r"^\s+(\w+)\s*:[^#]*#\s*(.+)$")
 
 
 def field_help(cls: type) -> dict[str, str]:
-    try:
-        src = inspect.getsource(cls)
-    except (OSError, TypeError):
-        return {}
-    return {m.group(1): m.group(2).strip() for m in map(_COMMENT.match, src.splitlines()) if m}
+    """Field help from the trailing comments of ``cls`` and of the dataclasses it extends."""
+    out: dict[str, str] = {}
+    for klass in reversed(cls.__mro__):
+        if not dataclasses.is_dataclass(klass):
+            continue
+        try:
+            src = inspect.getsource(klass)
+        except (OSError, TypeError):
+            continue
+        out |= {m.group(1): m.group(2).strip()
+                for m in map(_COMMENT.match, src.splitlines()) if m}
+    return out
 
 
 def _base_type(tp: Any) -> tuple[Any, bool]:
@@ -81,6 +88,10 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type,
         elif tp is bool:
             parser.add_argument(f"--{flag}", dest=f.name, action=argparse.BooleanOptionalAction,
                                 default=default, help=help_text)
+        elif f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+            # a field without a default is a required option (it was None, failing far away)
+            parser.add_argument(f"--{flag}", dest=f.name, type=_parser_for(tp, flag),
+                                required=True, help=help_text)
         else:
             shown = ",".join(map(str, default)) if isinstance(default, tuple) else default
             parser.add_argument(f"--{flag}", dest=f.name, type=_parser_for(tp, flag),

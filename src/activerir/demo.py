@@ -1,7 +1,9 @@
 """``make demo``: the main job end to end on the embedded tiny default.
 
-Builds the tiny dataset (cached, hash-checked), draws a scene, renders one binaural RIR, and
-runs the agents and renderers that exist on it, writing everything under one folder.
+Builds the tiny dataset (cached, hash-checked), draws a scene, renders one binaural RIR,
+explores the scene with the committed policy and listens to the acoustic model it leaves (a
+predicted RIR, the dry test signal auralized through it, an energy map beside the engine's),
+and runs the agents and renderers that exist on it, writing everything under one folder.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ def run_demo(out: str | Path, root: str | Path) -> dict[str, object]:
     summary["rir_wav"] = str(render_rir_wav(scene, tuple(src), (rcv[0], rcv[1], 90.0),
                                             out / "rir.wav", profile="tiny"))
     summary["source"], summary["receiver"] = src.tolist(), [*rcv.tolist(), 90.0]
+    summary["product"] = _product(root, out, src, rcv)
     summary["renderers"] = _renderers(test, out)
     summary["rollouts"] = _rollouts(test, out)
     write_json_atomic(out / "summary.json", summary)
@@ -86,3 +89,38 @@ def _rollouts(test: list, out: Path) -> dict[str, object]:
                                     config=config, model=model, seed=0)
     print("\n\n".join(tables.values()))
     return {"acoustic_model": spec, "folder": str(out / "rollouts"), "agents": agents}
+
+
+def _product(root: str | Path, out: Path, src: np.ndarray, rcv: np.ndarray) -> dict[str, object]:
+    """The product path on the tiny test scene: the committed policy explores it (a context
+    file and its picture), the committed FS-RIR predicts the RIR of the engine's pair above
+    (``predicted_rir.wav``), the dry test signal is auralized through it (``dry.wav``,
+    ``wet.wav``) and the predicted energy map, for a source amid the samples, is drawn beside
+    the engine's (``map.png``)."""
+    from activerir.acoustics.audio import dry_test_signal, write_wav
+    from activerir.models.pretrained import default_policy, default_weights
+    from activerir.product.acoustic_map import compute_map, plot_map
+    from activerir.product.explore import ExploreConfig, explore, picture_path
+    from activerir.product.room import RoomAcoustics
+
+    policy = default_policy()
+    if policy is None or default_weights() is None:
+        return {"skipped": "this checkout has no committed policy or FS-RIR weights"}
+    from activerir.data.build import load_split
+
+    scene_id = load_split("test", "tiny", root)[0].scene_id
+    cfg = ExploreConfig(scene=scene_id, agent=str(policy), profile="tiny", root=str(root),
+                        time_budget=60, sample_budget=10, seed=0)
+    explored, _ = explore(cfg, out / "room.acx")
+    room = RoomAcoustics(explored)
+    dry = write_wav(out / "dry.wav", dry_test_signal())
+    wav = room.render_wav(src, (rcv[0], rcv[1], 90.0), out / "predicted_rir.wav", dry,
+                          out / "wet.wav")
+    # the map's source: the node nearest the samples' centre, where the context says most
+    centre = explored.context.poses[:, :2].mean(axis=0)
+    source = room.nodes[int(np.argmin(np.linalg.norm(room.nodes - centre, axis=1)))]
+    amap = compute_map(room, source, "energy")
+    return {"context": str(out / "room.acx"), "picture": str(picture_path(out / "room.acx")),
+            "samples": len(explored.context), **wav,
+            "map": str(plot_map(room, amap, out / "map.png")), "map_source": source.tolist(),
+            "map_pearson_r": round(float(amap.pearson_r or float("nan")), 3)}

@@ -23,9 +23,10 @@ import os
 import sys
 import tempfile
 import warnings
+import weakref
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +34,7 @@ import numpy as np
 
 from activerir.scenes.materials import engine_category, engine_material_database
 from activerir.scenes.scene import Scene
+from activerir.scenes.solids import enclosed_message, enclosing_faces
 
 log = logging.getLogger(__name__)
 
@@ -46,7 +48,8 @@ LOW_RAY_EFFICIENCY = 0.5
 #: several threads the engine now and then reports 1/2 or 3/4 of the true value (a race in
 #: its statistics; the impulse responses are unaffected), a leaky mesh is low every time.
 EFFICIENCY_WINDOW = 8
-#: With several threads, the warning waits for this many calls (one racy value is no evidence).
+#: With several threads, fewer calls than this are no evidence (one racy value): a low reading
+#: is then checked by one single-threaded engine call, whose value is exact.
 EFFICIENCY_MIN_CALLS = 4
 
 #: Most listeners put in one engine call (keeps memory and progress granularity sane).
@@ -333,7 +336,12 @@ class AcousticSimulator:
         self._out = _EngineOutput()
         self._efficiency = float("nan")
         self._recent_efficiency: deque[float] = deque(maxlen=EFFICIENCY_WINDOW)
+        # Closes the engine-output file when the simulator is collected without close():
+        # it left a ResourceWarning about an unclosed file (issue 12).
+        self._finalizer = weakref.finalize(self, self._out.close)
         self._contexts: dict[int, Any] = {}  # listener count -> rlr_audio_propagation.Context
+        self._probe: AcousticSimulator | None = None  # one thread, for the leak check
+        self._free_points: set[tuple[float, float, float]] = set()  # checked, not in a solid
         self._closed = False
         bounds = scene.bounds
         self._lo, self._hi = bounds[0], bounds[1]
@@ -388,6 +396,8 @@ class AcousticSimulator:
         _check_points(src_xyz, self._lo, self._hi, "source", name, src)
         ears = np.column_stack([rcv[:, :2], np.full(len(rcv), self.config.ear_height)])
         _check_points(ears, self._lo, self._hi, "receiver", name, rcv)
+        self._check_free(src_xyz, "source", src)
+        self._check_free(ears, "receiver", rcv)
         src = src_xyz
         return self._run(src, ears, rcv[:, 2], _grouped(src, MAX_LISTENERS_PER_CALL), progress)
 
@@ -407,19 +417,67 @@ class AcousticSimulator:
             raise ValueError(f"poses must be (N, 3) x, y, theta, got shape {poses.shape}")
         at = np.column_stack([poses[:, :2], np.full(len(poses), self.config.ear_height)])
         _check_points(at, self._lo, self._hi, "pose", self.scene.name, poses)
+        self._check_free(at, "pose", poses)
         return self._run(at, at, poses[:, 2], _grouped(at, MAX_LISTENERS_PER_CALL), progress)
 
     def close(self) -> None:
-        """Release the engine contexts (also done when the simulator is garbage-collected)."""
+        """Release the engine contexts (also done when the simulator is garbage-collected).
+        Idempotent."""
         self._contexts.clear()
+        if self._probe is not None:
+            self._probe.close()
+            self._probe = None
         self._closed = True
-        self._out.close()
+        self._finalizer()
 
     def __enter__(self) -> AcousticSimulator:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+    # ------------------------------------------------------------------ checks
+    def _check_free(self, points: np.ndarray, what: str, poses: np.ndarray) -> None:
+        """ValueError naming the first point (N, 3) inside a solid object (a closed cabinet,
+        a thick wall), which the engine renders muffled without complaint (issue 12).
+
+        Each distinct point is checked once per simulator (a dataset build renders thousands
+        of pairs between a few hundred points): a few horizontal rays, about 0.02 ms a point.
+        """
+        if len(points) == 0:
+            return
+        keys = [tuple(p) for p in np.round(points, 6).tolist()]
+        todo = sorted({k for k in keys if k not in self._free_points})
+        if not todo:
+            return
+        faces = enclosing_faces(self.scene, np.asarray(todo))
+        inside = {k: int(f) for k, f in zip(todo, faces.tolist(), strict=True) if f >= 0}
+        for i, k in enumerate(keys):
+            if k in inside:
+                raise ValueError(enclosed_message(self.scene, what, i, poses[i], points[i],
+                                                  inside[k]))
+        self._free_points.update(todo)
+
+    def _leak_evidence(self, source: np.ndarray, ear: np.ndarray, quat: np.ndarray) -> float:
+        """The best recent indirect-ray efficiency, trusted whatever the thread count.
+
+        With several threads a reading can be 1/2 or 3/4 of the true value, so a low best of
+        fewer than EFFICIENCY_MIN_CALLS readings is measured again by one single-threaded
+        engine call (with one thread the leaky-mesh warning came for a single render, with
+        several it did not; issue 12). The extra call happens only for such a low reading.
+        """
+        recent = self._recent_efficiency
+        best = max(recent)
+        if (best >= LOW_RAY_EFFICIENCY or self.config.thread_count == 1
+                or len(recent) >= EFFICIENCY_MIN_CALLS):
+            return best
+        if self._probe is None:
+            self._probe = AcousticSimulator(self.scene, replace(self.config, threads=1),
+                                            material_database=self._db)
+        self._probe._simulate(source, ear[None], quat[None])
+        exact = self._probe._efficiency
+        recent.append(exact)
+        return max(best, exact)
 
     # ------------------------------------------------------------------ engine calls
     def _run(self, src: np.ndarray, ears: np.ndarray, theta: np.ndarray,
@@ -437,10 +495,13 @@ class AcousticSimulator:
             done += len(idx)
             if progress is not None:
                 progress(done, len(src))
-        recent = self._recent_efficiency
-        enough = self.config.thread_count == 1 or len(recent) >= EFFICIENCY_MIN_CALLS
-        if groups and enough and max(recent) < LOW_RAY_EFFICIENCY:
-            warnings.warn(f"scene {self.scene.name}: indirect-ray efficiency {max(recent):.3f} "
+        if not groups:
+            return out
+        last = groups[-1][0]
+        best = self._leak_evidence(src[last], ears[last], quats[last])
+        if best < LOW_RAY_EFFICIENCY:
+            recent = self._recent_efficiency
+            warnings.warn(f"scene {self.scene.name}: indirect-ray efficiency {best:.3f} "
                           f"(best of the last {len(recent)} engine calls) is below "
                           f"{LOW_RAY_EFFICIENCY}: rays escape, does the mesh have holes? The "
                           f"reverberation will be too weak", RuntimeWarning, stacklevel=3)

@@ -10,9 +10,13 @@ from activerir.io import atomic_path
 from activerir.scenes.scene import Scene
 
 
-def check_navigable_point(scene: Scene, xy: np.ndarray, what: str) -> None:
-    """ValueError naming the point unless it is finite and above a floor inside the scene."""
+def check_navigable_point(scene: Scene, xy: np.ndarray, what: str,
+                          ear_height: float = 1.5) -> None:
+    """ValueError naming the point unless it is finite, above a floor inside the scene, and
+    not inside a solid object at ``ear_height`` (a 2 m cabinet has the floor under it and
+    its top above it, so the floor test alone let it through; issue 12)."""
     from activerir.scenes.navgrid import _floor_hits
+    from activerir.scenes.solids import enclosing_faces, solid_name
 
     p = np.asarray(xy, dtype=np.float64)
     if not np.isfinite(p).all():
@@ -21,6 +25,11 @@ def check_navigable_point(scene: Scene, xy: np.ndarray, what: str) -> None:
     if ((p < lo) | (p > hi)).any():
         raise ValueError(f"{what} {tuple(p.round(3).tolist())} is outside the scene bounds "
                          f"{tuple(lo.round(2).tolist())}..{tuple(hi.round(2).tolist())}")
+    face = int(enclosing_faces(scene, np.r_[p, ear_height][None])[0])
+    if face >= 0:
+        raise ValueError(f"{what} {tuple(p.round(3).tolist())} is inside "
+                         f"{solid_name(scene, face)} at ear height {ear_height} m; move it into "
+                         f"free space")
     ok, _ = _floor_hits(scene, p[None], 1.5, 0.0)
     if not ok[0]:
         raise ValueError(f"{what} {tuple(p.round(3).tolist())} is not above a floor in free space "
@@ -47,13 +56,13 @@ def render_rir_wav(scene: Scene, source: tuple[float, ...], receiver: tuple[floa
                          f"angle in degrees")
     if not (np.isfinite(seconds) and seconds > 0):
         raise ValueError(f"seconds must be a positive duration, got {seconds}")
-    check_navigable_point(scene, src, "source")
-    check_navigable_point(scene, rcv[:2], "receiver")
     prof = get_data_profile(profile)
     cfg = EngineConfig(indirect_rays=rays or prof.indirect_rays,
                        length=int(round(seconds * SAMPLE_RATE)))
-    sim = AcousticSimulator(scene, cfg)
-    wave = sim.render(src[None], np.array([[rcv[0], rcv[1], np.deg2rad(rcv[2])]]))[0]
+    check_navigable_point(scene, src, "source", cfg.ear_height)
+    check_navigable_point(scene, rcv[:2], "receiver", cfg.ear_height)
+    with AcousticSimulator(scene, cfg) as sim:
+        wave = sim.render(src[None], np.array([[rcv[0], rcv[1], np.deg2rad(rcv[2])]]))[0]
     out = Path(out)
     with atomic_path(out, suffix=".wav") as tmp:
         wavfile.write(tmp, SAMPLE_RATE, np.ascontiguousarray(wave.T.astype(np.float32)))

@@ -15,22 +15,67 @@ def known_scene_names(tiny: bool = False) -> list[str]:
     return [s.name for split in ("train", "val", "test") for s in split_specs(split, tiny=tiny)]
 
 
-def resolve_scene(ref: str, profile: str = "cpu") -> Scene:
+def load_label_map(path: str | Path) -> dict[str, str]:
+    """A label map file: a JSON object, category substring -> ``"label.material"``.
+
+    Raises:
+        FileNotFoundError: no such file.
+        ValueError: not such an object, or a label or material that does not exist (the
+            message names the entry and the known labels or materials).
+    """
+    import json
+
+    from activerir.scenes.materials import LABELS, MATERIALS
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"no label map file at {path}")
+    try:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"label map {path} is not valid JSON: {exc}") from exc
+    example = '{"floor": "floor.wood_floor", "wall": "wall.plaster"}'
+    if not isinstance(data, dict) or not data:
+        raise ValueError(f"label map {path} must be a non-empty JSON object category substring "
+                         f"-> \"label.material\", like {example}; got {type(data).__name__}")
+    for key, spec in data.items():
+        if not key or not isinstance(spec, str) or "." not in spec:
+            raise ValueError(f"label map {path}: entry {key!r}: {spec!r} must be a non-empty "
+                             f"category substring -> \"label.material\", like {example}")
+        label, material = spec.split(".", 1)
+        if label not in LABELS:
+            raise ValueError(f"label map {path}: entry {key!r}: unknown label {label!r}; "
+                             f"labels: {', '.join(LABELS)}")
+        if material not in MATERIALS:
+            raise ValueError(f"label map {path}: entry {key!r}: unknown material {material!r}; "
+                             f"materials: {', '.join(sorted(MATERIALS))}")
+    return data
+
+
+def resolve_scene(ref: str, profile: str = "cpu", label_map: str | Path | None = None) -> Scene:
     """A Scene from a name (``train-0003``), a saved ``.npz`` scene, or a mesh file.
+
+    Args:
+        ref: what the user typed.
+        profile: the dataset profile whose scene names are meant.
+        label_map: a label map file (see :func:`load_label_map`) for a mesh whose categories
+            are neither ``label.material`` names nor Matterport3D categories.
 
     Raises:
         KeyError: an unknown scene name (the message lists the known ones).
+        ValueError: a mesh that needs a label map (the message lists its categories), or a
+            label map given for something that is not a mesh.
     """
     path = Path(ref)
-    if path.suffix == ".npz" or (path.suffix == ".json" and path.with_suffix(".npz").exists()):
+    is_mesh = path.suffix.lower() in MESH_SUFFIXES
+    if label_map is not None and not is_mesh:
+        raise ValueError(f"--label-map applies to mesh files ({', '.join(MESH_SUFFIXES)}), "
+                         f"not to {ref!r}")
+    if path.suffix == ".npz" or path.suffix == ".json":
         return Scene.load(path)
-    if path.suffix.lower() in MESH_SUFFIXES:
-        from activerir.scenes.scene import MP3D_LABEL_MAP
-
-        try:
-            return Scene.from_mesh(path)
-        except (KeyError, ValueError):
-            return Scene.from_mesh(path, MP3D_LABEL_MAP, default="wall.gypsum")
+    if is_mesh:
+        mapping = load_label_map(label_map) if label_map is not None else None
+        return Scene.from_mesh(path, mapping)
     from activerir.data.profiles import get_data_profile
     from activerir.scenes.generator import generate_scene
     from activerir.scenes.splits import split_specs

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from activerir.io import atomic_path, config_hash, write_json_atomic
-from activerir.scenes.materials import LABELS, get_material, label_index
+from activerir.scenes.materials import LABELS, MATERIALS, get_material, label_index
 
 if TYPE_CHECKING:
     import trimesh
@@ -167,6 +167,13 @@ class Scene:
     def load(cls, path: str | Path) -> Scene:
         """Read a scene written by :meth:`save`; ValueError if it is stale or corrupt."""
         path = Path(path).with_suffix(".npz")
+        # Check both files first: reading the sidecar first reported a missing .npz as a
+        # missing .json (issue 12).
+        for need, what in ((path, "arrays"), (path.with_suffix(".json"), "sidecar")):
+            if not need.is_file():
+                raise FileNotFoundError(
+                    f"no saved scene at {path}: its {what} file {need} is missing (a saved "
+                    f"scene is NAME.npz with NAME.json beside it, written by Scene.save)")
         try:
             side = json.loads(path.with_suffix(".json").read_text())
             with np.load(path) as z:
@@ -224,7 +231,10 @@ class Scene:
         category to ``"label.material"`` (e.g. ``{"wall": "wall.gypsum"}``), matched as a
         case-insensitive substring of the category name, the longest key winning, as SoundSpaces
         matches MP3D categories. With ``label_map=None`` the category names must already be
-        ``label.material`` (what :meth:`export_mesh` writes).
+        ``label.material`` (what :meth:`export_mesh` writes) or all match a key of
+        :data:`MP3D_LABEL_MAP` (a Matterport3D mesh); any other mesh needs a label map, and the
+        ValueError lists its categories and the material each would get from the
+        Matterport3D map (the guess a silent fallback would make: a floor as carpet).
 
         Args:
             path: the mesh file.
@@ -256,6 +266,10 @@ class Scene:
                 parts = [(_category_of(loaded, path.stem), np.asarray(loaded.vertices),
                           np.asarray(loaded.faces))]
 
+        categories = [category for category, _, _ in parts]
+        if label_map is None:
+            label_map = _known_label_map(path, categories, default)
+
         def resolve(category: str) -> tuple[str, str]:
             if label_map is None:
                 spec = category
@@ -266,8 +280,11 @@ class Scene:
                 elif default is not None:
                     spec = default
                 else:
-                    raise KeyError(f"mesh category {category!r} matches no key of label_map "
-                                   f"({', '.join(sorted(label_map))}); add it or pass default=")
+                    unmatched = [c for c in categories
+                                 if not any(k.lower() in c.lower() for k in label_map)]
+                    raise KeyError(f"mesh {path.name}: categories {unmatched} match no key of "
+                                   f"the label map ({', '.join(sorted(label_map))}); add a key "
+                                   f"that occurs in each (or pass default=)")
             if "." not in spec:
                 raise ValueError(f"label map value {spec!r} must be 'label.material'")
             lab, mat = spec.split(".", 1)
@@ -302,7 +319,9 @@ class Scene:
             name=name or path.stem, vertices=vertices, faces=faces_arr,
             face_label=np.concatenate(labels), face_material=np.concatenate(mats),
             materials=tuple(mat_names), kind="imported", seed=-1, ceiling_height=height,
-            meta={"source": str(path), "label_map": dict(label_map) if label_map else None},
+            meta={"source": str(path), "label_map": dict(label_map) if label_map else None,
+                  # mesh part names in face order, so errors can name the object
+                  "parts": [[c, len(f)] for c, _, f in parts]},
         )
 
     def config_hash(self) -> str:
@@ -343,6 +362,34 @@ def _read_obj_groups(path: Path) -> list[tuple[str, np.ndarray, np.ndarray]]:
         used, inverse = np.unique(f, return_inverse=True)
         parts.append((cat, vert_arr[used], inverse.reshape(f.shape)))
     return parts
+
+
+def _is_label_material(category: str) -> bool:
+    lab, _, mat = category.partition(".")
+    return lab in LABELS and mat in MATERIALS
+
+
+def _known_label_map(path: Path, categories: list[str], default: str | None
+                     ) -> dict[str, str] | None:
+    """The label map of a mesh imported without one: None when every category already is
+    ``label.material`` (or ``default`` covers the rest), :data:`MP3D_LABEL_MAP` when every
+    category contains one of its keys; otherwise ValueError listing what each category would
+    get from the Matterport3D map, so that a user sees what a silent guess would have done."""
+    if all(map(_is_label_material, categories)) or default is not None:
+        return None
+    lowered = [(c, [k for k in MP3D_LABEL_MAP if k in c.lower()]) for c in categories]
+    if all(hits for _, hits in lowered):
+        return MP3D_LABEL_MAP
+    guesses = [f"{c!r} -> {MP3D_LABEL_MAP[max(hits, key=len)] if hits else 'no match'}"
+               for c, hits in dict(lowered).items()]
+    example = {"floor": "floor.wood_floor", "wall": "wall.plaster"}
+    raise ValueError(
+        f"mesh {path.name}: its categories are neither 'label.material' names nor all "
+        f"Matterport3D categories, so say what each is made of with a label map (--label-map "
+        f"FILE: a JSON object category substring -> \"label.material\", e.g. "
+        f"{json.dumps(example)}; label_map= in Python). Categories found, with what the "
+        f"Matterport3D map would give them: {'; '.join(guesses)}. Labels: {', '.join(LABELS)}; "
+        f"materials: {', '.join(sorted(MATERIALS))}")
 
 
 def _category_of(geom: Any, fallback: str) -> str:
