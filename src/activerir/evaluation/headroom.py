@@ -60,6 +60,7 @@ class HeadroomArgs:
     budget: int = 20  # samples chosen by the spread and the oracle (the paper's N)
     oracle_candidates: int = 64  # random candidate samples the oracle tries at each step
     oracle_queries: int = 60  # held-apart pool queries the oracle selects on
+    oracle_selects_on: str = "pool"  # pool (single renders) or eval-half (see below)
     naf_scenes: int = 0  # also fit NAF on `budget` random echoes in the first N scenes (slow)
     seed: int = 0  # seed of contexts, spreads and candidates
     json: str | None = "results/headroom_test.json"  # the report (a .md table goes beside it)
@@ -89,13 +90,18 @@ def farthest_point_indices(d: SceneData, size: int, seed: int) -> np.ndarray:
 
 
 def greedy_oracle_indices(d: SceneData, model: AcousticModel, size: int, candidates: int,
-                          queries: int, seed: int, echo_mag: np.ndarray) -> np.ndarray:
+                          queries: int, seed: int, echo_mag: np.ndarray,
+                          select: tuple[Queries, np.ndarray] | None = None) -> np.ndarray:
     """Grow a context one sample at a time, each time adding the best of ``candidates`` random
-    unused echo poses by the model's STFT L1 on the scene's first ``queries`` pool queries."""
+    unused echo poses by the model's STFT L1 on the scene's first ``queries`` pool queries
+    (single renders), or on ``select`` (queries, target magnitudes) when given."""
     rng = np.random.default_rng([seed, 23])
-    k = min(queries, len(d.pool_src))
-    q = Queries(d.pool_src[:k], d.pool_rcv[:k])
-    target = stft_mag(d.pool_wave[:k].astype(np.float32), d.spec_profile).numpy()
+    if select is None:
+        k = min(queries, len(d.pool_src))
+        q = Queries(d.pool_src[:k], d.pool_rcv[:k])
+        target = stft_mag(d.pool_wave[:k].astype(np.float32), d.spec_profile).numpy()
+    else:
+        q, target = select
     chosen: list[int] = []
     free = np.ones(d.num_nodes * 4, dtype=bool)
     for _ in range(min(size, len(free))):
@@ -111,9 +117,11 @@ def greedy_oracle_indices(d: SceneData, model: AcousticModel, size: int, candida
 
 
 def _error(model: AcousticModel, d: SceneData, idx: np.ndarray, echo_mag: np.ndarray,
-           gt: np.ndarray) -> float:
-    pred = model.predict(context_from_indices(d, idx, echo_mag), eval_queries(d))
-    return float(query_errors(np.asarray(pred, np.float32), gt).mean())
+           gt: np.ndarray, rows: slice = slice(None)) -> float:
+    """Mean STFT L1 on the evaluation queries ``rows`` (``gt`` holds all of them)."""
+    q = eval_queries(d)
+    pred = model.predict(context_from_indices(d, idx, echo_mag), Queries(q.src[rows], q.rcv[rows]))
+    return float(query_errors(np.asarray(pred, np.float32), gt[rows]).mean())
 
 
 def scene_headroom(d: SceneData, si: int, models: dict[str, AcousticModel], renderer: str,
@@ -136,14 +144,27 @@ def scene_headroom(d: SceneData, si: int, models: dict[str, AcousticModel], rend
             random[name][size] = float(np.mean(errs))
     out["random"] = random
     model = models[renderer]
+    # "pool": the oracle selects on single-render pool queries, everything is scored on all the
+    # evaluation queries. "eval-half": it selects on the even evaluation queries (low-noise
+    # ground truth) and the budget contexts are scored on the odd ones: a single render's
+    # scatter is larger than the differences between contexts the oracle has to see.
+    rows, select = slice(None), None
+    if a.oracle_selects_on == "eval-half":
+        q = eval_queries(d)
+        rows = slice(1, None, 2)
+        select = (Queries(q.src[0::2], q.rcv[0::2]), gt[0::2])
+    elif a.oracle_selects_on != "pool":
+        raise ValueError(f"oracle_selects_on {a.oracle_selects_on!r}: expected pool or "
+                         "eval-half")
     draws = [random_context_indices(d, a.budget, a.seed, si, r)
              for r in range(a.contexts_per_scene)]
-    out["random_budget"] = float(np.mean([_error(model, d, i, echo_mag, gt) for i in draws]))
+    out["random_budget"] = float(np.mean([_error(model, d, i, echo_mag, gt, rows)
+                                          for i in draws]))
     out["spread_budget"] = _error(model, d, farthest_point_indices(d, a.budget, a.seed + si),
-                                  echo_mag, gt)
+                                  echo_mag, gt, rows)
     oracle = greedy_oracle_indices(d, model, a.budget, a.oracle_candidates, a.oracle_queries,
-                                   a.seed + si, echo_mag)
-    out["oracle_budget"] = _error(model, d, oracle, echo_mag, gt)
+                                   a.seed + si, echo_mag, select)
+    out["oracle_budget"] = _error(model, d, oracle, echo_mag, gt, rows)
     if naf is not None:
         out["naf_budget"] = _error(naf(d), d, draws[0], echo_mag, gt)
     return out
