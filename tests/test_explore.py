@@ -45,6 +45,15 @@ def explored(tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="module")
+def explored_full(tiny_root: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The committed policy's context with the paper's budgets (T = 200, N = 20, seed 0)."""
+    out = tmp_path_factory.mktemp("explore-full") / "room.acx"
+    assert run(["explore", "--scene", SCENE, "--agent", DEFAULT_POLICY, "--root", tiny_root,
+                "--profile", "tiny", "--out", out]) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
 def room(explored: Path):
     return activerir.load_context(explored)
 
@@ -177,11 +186,12 @@ def test_griffin_lim_recovers_a_real_rir_from_its_magnitude_reproducibly(tiny_da
 
 
 # ----------------------------------------------------------------------------- acceptance 3
-def test_predicted_energy_map_follows_the_engines(explored: Path, tmp_path: Path) -> None:
+def test_predicted_energy_map_follows_the_engines(explored_full: Path, tmp_path: Path) -> None:
     out = tmp_path / "map.png"
-    # a source amid the samples (over all 19 source nodes the median r is 0.86: BENCHMARKS.md)
-    assert run(["acoustic-map", "--context", explored, "--source=3.5,1.5", "--metric",
-                "energy", "--out", out]) == 0
+    # a source amid the samples; over all 19 source nodes the median r is 0.88 and 17 of 19
+    # reach 0.8 with this context (BENCHMARKS.md). The engine's map averages 4 renders.
+    assert run(["acoustic-map", "--context", explored_full, "--source=3.5,1.5", "--metric",
+                "energy", "--renders", 4, "--out", out]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads(out.with_suffix(".json").read_text())
     assert summary["nodes"] == 19 and summary["pearson_r"] >= 0.8, summary
