@@ -403,13 +403,14 @@ def test_regression_second_render_is_an_independent_monte_carlo_draw() -> None:
     dataset's second render of its evaluation queries equalled the first and its stored noise
     floor was 0. Contexts now live as long as the simulator, one per listener count."""
     scene = shoebox((6, 5, 3), **SOFT)
-    sim = AcousticSimulator(scene, EngineConfig(indirect_rays=200, length=4000))
+    sim = AcousticSimulator(scene, EngineConfig(indirect_rays=1000, length=4000))
     src = np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 1.0], [4.0, 3.0]])
     rcv = np.array([[3.0, 2.0, 0.0], [5.0, 4.0, 1.0], [2.0, 4.0, 2.0], [1.5, 1.5, 0.0]])
     first, second = sim.render(src, rcv), sim.render(src, rcv)
     assert np.abs(first - second).max() > 0
-    # ... of the same responses: the ears' energies agree within 1.5 dB on average (single
-    # pairs can differ by 3 dB at 200 rays)
+    # ... of the same responses: the ears' energies agree within 1.5 dB on average. At 1,000 rays
+    # the mean gap over 20 repeats was 0.38 dB (largest 0.63); at 200 rays it was 0.76 dB with a
+    # tail past 1.5 dB, which made this test fail on CI once.
     energy = [10 * np.log10((w.astype(np.float64) ** 2).sum(-1)) for w in (first, second)]
     assert np.abs(energy[0] - energy[1]).mean() < 1.5
     # a listener count seen before reuses its context (no growth per call)
