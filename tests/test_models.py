@@ -421,24 +421,26 @@ def test_warm_start_from_a_checkpoint_without_query_geometry(tmp_path) -> None:
     from activerir.models.checkpoint import warm_start
 
     rng = np.random.default_rng(11)
-    old = tiny_model(3, query_geometry=False, early_frames=0, context_sight=False)
+    old = tiny_model(3, query_geometry=False, early_frames=0, context_sight=False,
+                     query_locality=False)
     path = tmp_path / "old.pt"
     save_checkpoint(path, old)
     # the fields are missing from checkpoints written before they existed: they load as trained
     raw = torch.load(path, weights_only=True)
-    for name in ("query_geometry", "early_frames", "context_sight"):
+    for name in ("query_geometry", "early_frames", "context_sight", "query_locality"):
         del raw["config"][name]
     torch.save(raw, path)
     cfg = load_checkpoint(path).config
     assert not cfg.query_geometry and cfg.early_frames == 0 and not cfg.context_sight
+    assert not cfg.query_locality
 
-    # query_geometry and context_sight: the query projection reads more inputs; early_frames:
-    # a new head
+    # query_geometry and context_sight: the query projection reads more inputs; early_frames
+    # and query_locality: new zero-initialised parameters
     new = tiny_model(4)
     ctx, q = make_context(rng, 5), make_queries(rng, 6)
     assert not np.allclose(new.predict(ctx, q), old.predict(ctx, q))
-    assert warm_start(new, path) == ["query_proj.weight", "spec_decoder.early.bias",
-                                     "spec_decoder.early.weight"]
+    assert warm_start(new, path) == ["query_proj.weight", "locality.weight",
+                                     "spec_decoder.early.bias", "spec_decoder.early.weight"]
     # new input columns start at zero: the same function as the checkpoint until trained
     assert np.allclose(new.predict(ctx, q), old.predict(ctx, q), atol=1e-6)
     with pytest.raises(ValueError, match="incompatible shapes.*d_model|cannot warm-start"):
@@ -455,3 +457,44 @@ def test_early_frame_head_corrects_only_the_first_frames() -> None:
     after = model.predict(ctx, q)
     assert np.allclose(after[..., :6], before[..., :6] * np.exp(0.5), rtol=1e-4)
     assert np.array_equal(after[..., 6:], before[..., 6:])
+
+
+def test_locality_bias_makes_queries_listen_to_nearby_samples() -> None:
+    """With a positive locality weight a query's prediction follows what the samples near it
+    heard: changing the echo of a sample beside it moves the prediction much more, relative to
+    changing a sample 8 m away, than without the bias (zero weights, as initialised)."""
+    rng = np.random.default_rng(13)
+    model = tiny_model(6)
+    assert model.locality is not None and torch.count_nonzero(model.locality.weight) == 0
+    ctx = make_context(rng, 6)
+    poses = ctx.poses.copy()
+    poses[:, :2] = [[1, 1], [1.5, 1], [7, 7], [7.5, 7], [7, 7.5], [6.5, 7]]
+    ctx = Context(poses, ctx.echo_mag, ctx.rgb, ctx.depth)
+    q = Queries(src=np.array([[1.2, 1.0]]), rcv=np.array([[1.0, 1.4, 0.0]]))
+    with torch.no_grad():
+        model.locality.weight.fill_(3.0)  # e^-3 per metre: samples 8 m away hardly count
+
+    def swapped_echo(i: int) -> np.ndarray:
+        echo = ctx.echo_mag.copy()
+        echo[i] = echo[i] * 4.0 + 1e-3
+        return model.predict(Context(ctx.poses, echo, ctx.rgb, ctx.depth), q)
+
+    def near_over_far() -> float:
+        base = model.predict(ctx, q)
+        return float(np.abs(swapped_echo(1) - base).mean() / np.abs(swapped_echo(3) - base).mean())
+
+    local = near_over_far()
+    model.locality.weight.data.zero_()  # as initialised: no bias
+    unbiased = near_over_far()
+    # (the encoder's self-attention still mixes the samples, so a far one never drops out)
+    assert local > 3 * unbiased, (local, unbiased)
+    # the bias depends on the poses only, and training reaches it: it has a gradient
+    args = batch_args([ctx], [q], model)
+    model(**args).sum().backward()
+    assert model.locality.weight.grad is not None
+    assert torch.count_nonzero(model.locality.weight.grad) > 0
+    blind = tiny_model(6, context_sight=False)
+    memory, pad = blind.encode_context(args["ctx_rgbd"], args["ctx_echo"], args["ctx_pose"],
+                                       args["ctx_mask"])
+    with pytest.raises(ValueError, match="ctx_pose"):
+        blind.decode_queries(memory, pad, args["ctx_pose"][:, 0], args["q_src"], args["q_rcv"])

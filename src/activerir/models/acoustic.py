@@ -180,7 +180,7 @@ class FSRIRModel:
                         depth[:, None], size=(cfg.image_size,) * 2, mode="area")[:, 0]
                 scan = horizon_scan(depth, cfg.max_depth)[None]  # (1, C, W)
                 sight = self.model.query_sight(pose, scan, mask, q_src, q_rcv)
-            pred = self.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight)
+            pred = self.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight, pose)
             return torch.exp_(pred[0]).numpy()  # (K, 2, F, T) float32
 
 

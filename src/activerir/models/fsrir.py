@@ -87,6 +87,12 @@ class FSRIRConfig:
     input. Checkpoints from before this field load with False"""
     sight_points: int = 16
     """points sampled along each query's segment for ``context_sight``"""
+    query_locality: bool = True
+    """bias each query's cross-attention by its distances to each context sample: per head,
+    minus a learned weight times the source's and the receiver's distance (m) to the sample's
+    position (:class:`LocalityBias`), so a query can learn to listen to the samples taken near
+    it. Zero at initialisation, so a checkpoint without it warm-starts unchanged. Not in
+    FS-RIR. Checkpoints from before this field load with False"""
     dec_start: tuple[int, int] = (8, 5)
     """(freq, time) grid the spectrogram decoder starts from"""
     dec_channels: tuple[int, ...] = (32, 16, 8)
@@ -139,7 +145,7 @@ class FSRIRConfig:
                           pose_freqs=(1.0, 0.1, 0.01, 0.001), heading_harmonics=4,
                           dec_start=(4, 4), dec_channels=(64, 64, 64, 32, 32, 16, 16),
                           dec_out_kernel=3, dec_out_upsample=1, query_geometry=False,
-                          early_frames=0, context_sight=False),
+                          early_frames=0, context_sight=False, query_locality=False),
             "tiny": dict(image_size=32, enc_widths=(8, 16), enc_blocks=(1, 1), enc_stem_kernel=3,
                          d_model=32, n_heads=2, enc_layers=1, dec_layers=1, ffn=64,
                          dec_channels=(16, 8, 8)),
@@ -221,6 +227,30 @@ class SpecDecoder(nn.Module):
         return h
 
 
+class LocalityBias(nn.Module):
+    """Additive cross-attention logits from query-to-sample distances (not in FS-RIR).
+
+    For head h, query k and context sample c: ``-(w_h0 d(src_k, x_c) + w_h1 d(rcv_k, x_c))``
+    with ``x_c`` the sample's position; the same for every modality token of the sample. The
+    weights start at zero (no bias), and training may make them either sign.
+    """
+
+    def __init__(self, n_heads: int) -> None:
+        super().__init__()
+        self.n_heads = n_heads
+        self.weight = nn.Parameter(torch.zeros(n_heads, 2))
+
+    def forward(self, ctx_pose: torch.Tensor, q_src: torch.Tensor, q_rcv: torch.Tensor,
+                modalities: int) -> torch.Tensor:
+        """(B, C, 3) / (B, K, 2) / (B, K, 3) -> (B, H, K, M*C) logits to add."""
+        xy = ctx_pose[..., :2]
+        d_src = torch.cdist(q_src, xy)  # (B, K, C)
+        d_rcv = torch.cdist(q_rcv[..., :2], xy)  # (B, K, C)
+        w = self.weight[None, :, :, None, None]  # (1, H, 2, 1, 1)
+        bias = -(w[:, :, 0] * d_src[:, None] + w[:, :, 1] * d_rcv[:, None])  # (B, H, K, C)
+        return bias.repeat(1, 1, 1, modalities)  # (B, H, K, M*C), modality-major like memory
+
+
 class FSRIR(nn.Module):
     """The FS-RIR renderer; :meth:`predict` implements the AcousticModel protocol."""
 
@@ -251,14 +281,18 @@ class FSRIR(nn.Module):
         self.decoder = nn.TransformerDecoder(dec_layer, cfg.dec_layers,
                                              norm=nn.LayerNorm(cfg.d_model))
         self.spec_decoder = SpecDecoder(cfg)
+        self.locality = LocalityBias(cfg.n_heads) if cfg.query_locality else None
         self.to(memory_format=torch.channels_last)  # conv weights; CPU convs are 2-4x faster
 
     def warm_start_additions(self) -> set[str]:
         """Parameters that are no-ops at initialisation (zero-initialised additive heads): a
         checkpoint that lacks them can warm-start this model unchanged."""
-        if self.spec_decoder.early is None:
-            return set()
-        return {"spec_decoder.early.weight", "spec_decoder.early.bias"}
+        added = set()
+        if self.spec_decoder.early is not None:
+            added |= {"spec_decoder.early.weight", "spec_decoder.early.bias"}
+        if self.locality is not None:
+            added.add("locality.weight")
+        return added
 
     # ----------------------------------------------------------------------------- training API
     def forward(self, ctx_rgbd: torch.Tensor | None, ctx_echo: torch.Tensor,
@@ -301,7 +335,7 @@ class FSRIR(nn.Module):
                 raise ValueError("this renderer reads what its context saw: pass ctx_rgbd")
             scan = horizon_scan(ctx_rgbd[:, :, 3].float() * cfg.max_depth, cfg.max_depth)
             sight = self.query_sight(ctx_pose, scan, ctx_mask, q_src, q_rcv)
-        return self.decode_queries(memory, pad, ctx_pose[:, 0], q_src, q_rcv, sight)
+        return self.decode_queries(memory, pad, ctx_pose[:, 0], q_src, q_rcv, sight, ctx_pose)
 
     def query_sight(self, ctx_pose: torch.Tensor, ctx_scan: torch.Tensor, ctx_mask: torch.Tensor,
                     q_src: torch.Tensor, q_rcv: torch.Tensor) -> torch.Tensor:
@@ -362,10 +396,12 @@ class FSRIR(nn.Module):
 
     def decode_queries(self, memory: torch.Tensor, pad: torch.Tensor, ref: torch.Tensor,
                        q_src: torch.Tensor, q_rcv: torch.Tensor,
-                       sight: torch.Tensor | None = None) -> torch.Tensor:
+                       sight: torch.Tensor | None = None,
+                       ctx_pose: torch.Tensor | None = None) -> torch.Tensor:
         """(B, K, 2, F, T) log magnitude for queries (B, K, 2) / (B, K, 3) against an encoded
         context; ``ref`` (B, 3) is the first context pose; ``sight`` (B, K, SIGHT_DIM) from
-        :meth:`query_sight` when the config has ``context_sight``."""
+        :meth:`query_sight` when the config has ``context_sight``; ``ctx_pose`` (B, C, 3) the
+        context's poses when it has ``query_locality``."""
         b, k = q_src.shape[:2]
         q_in = self.pose_enc(relative_pose5(q_src, q_rcv, ref))  # (B, K, P)
         if self.query_geo is not None:
@@ -379,7 +415,19 @@ class FSRIR(nn.Module):
         q = self.query_proj(q_in)  # (B, K, d)
         # each query may attend to itself only: no query-query interaction
         only_self = ~torch.eye(k, dtype=torch.bool, device=q.device)  # (K, K) True = blocked
-        h = self.decoder(q, memory, tgt_mask=only_self, memory_key_padding_mask=pad)  # (B, K, d)
+        if self.locality is None:
+            h = self.decoder(q, memory, tgt_mask=only_self, memory_key_padding_mask=pad)
+        else:
+            if ctx_pose is None or ctx_pose.shape[0] != b or \
+                    pad.shape[1] % max(ctx_pose.shape[1], 1):
+                raise ValueError("this renderer biases attention by distance: pass ctx_pose "
+                                 "(B, C, 3) of the encoded context")
+            modalities = pad.shape[1] // ctx_pose.shape[1]
+            bias = self.locality(ctx_pose, q_src, q_rcv, modalities)  # (B, H, K, M*C)
+            bias = bias.masked_fill(pad[:, None, None, :], float("-inf"))
+            h = self.decoder(q, memory, tgt_mask=only_self,
+                             memory_mask=bias.reshape(b * self.config.n_heads, k, -1))
+        # h: (B, K, d)
         out = self.spec_decoder(h.reshape(b * k, -1))  # (B*K, 2, F, T)
         return out.view(b, k, *self.config.spec_shape)
 
@@ -459,7 +507,8 @@ def check_profile(config: FSRIRConfig, spec_profile: str) -> None:
 
 
 #: Fields added after checkpoints were written, with the value that reproduces those checkpoints.
-_LEGACY_DEFAULTS = {"query_geometry": False, "early_frames": 0, "context_sight": False}
+_LEGACY_DEFAULTS = {"query_geometry": False, "early_frames": 0, "context_sight": False,
+                    "query_locality": False}
 
 
 def config_from_dict(d: dict) -> FSRIRConfig:
