@@ -13,6 +13,7 @@ table (mean, standard error) and a plot of the curves.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -20,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from activerir.agents import expand_agents, make_agent
+from activerir.agents import expand_agents, is_policy_path, make_agent
 from activerir.agents.rollout import agent_label
 from activerir.data.contexts import eval_targets
 from activerir.env.acoustic_model import AcousticModel, Context, Queries
@@ -126,6 +127,13 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
             "curve_mean": np.mean([e["curve"] for e in eps], axis=0).tolist()}
     bar.close()
     report["seconds"] = time.perf_counter() - t0
+    # the trained policies against every other agent (the policy issue's acceptance): the
+    # first policy's summary also sits at the top level
+    policies = [label for label, r in report["agents"].items() if is_policy_path(r["spec"])]
+    report["policies"] = {p: policy_summary(report, p) for p in policies}
+    if policies:
+        report.update({k: v for k, v in report["policies"][policies[0]].items()
+                       if k in ("agent", "paired", "ratio_to_random", "steps_to_uniform_final")})
     return report
 
 
@@ -136,6 +144,43 @@ def paired_difference(report: dict[str, Any], agent: str, reference: str) -> tup
     b = np.array([e["final_error"] for e in report["agents"][reference]["episodes"]])
     d = a - b
     return float(d.mean()), float(d.std(ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+
+
+def paired_stats(report: dict[str, Any], agent: str, reference: str) -> dict[str, float]:
+    """Mean of (agent - reference) in final STFT L1 over the paired episodes, with a 95%
+    confidence interval (Student's t)."""
+    from scipy import stats
+
+    a = np.array([e["final_error"] for e in report["agents"][agent]["episodes"]])
+    b = np.array([e["final_error"] for e in report["agents"][reference]["episodes"]])
+    d = a - b
+    n = len(d)
+    half = (float(stats.t.ppf(0.975, n - 1) * d.std(ddof=1) / math.sqrt(n)) if n > 1
+            else float("inf"))
+    return {"mean": float(d.mean()), "ci95_low": float(d.mean() - half),
+            "ci95_high": float(d.mean() + half), "episodes": n}
+
+
+def steps_to_reach(curve: list[float], level: float) -> int | None:
+    """The first time step at which ``curve`` (error after t steps) is at or below ``level``."""
+    hit = np.flatnonzero(np.asarray(curve) <= level)
+    return int(hit[0]) if len(hit) else None
+
+
+def policy_summary(report: dict[str, Any], policy: str) -> dict[str, Any]:
+    """What the policy issue asks of a policy: paired differences to every other agent, its
+    final error over Random's, and the first step its mean curve reaches Uniform's final."""
+    agents = report["agents"]
+    out: dict[str, Any] = {"agent": policy, "final_error_mean": agents[policy]["final_error_mean"],
+                           "paired": {n: paired_stats(report, policy, n) for n in agents
+                                      if n != policy}}
+    if "random" in agents:
+        out["ratio_to_random"] = (agents[policy]["final_error_mean"]
+                                  / agents["random"]["final_error_mean"])
+    if "uniform" in agents:
+        out["steps_to_uniform_final"] = steps_to_reach(agents[policy]["curve_mean"],
+                                                       agents["uniform"]["final_error_mean"])
+    return out
 
 
 def agents_table(report: dict[str, Any], reference: str = "random") -> str:
@@ -160,6 +205,23 @@ def agents_table(report: dict[str, Any], reference: str = "random") -> str:
                      f"{r['final_error_sem'] * 1e3:.3f} |{diff} {r['samples_mean']:.1f} | "
                      f"{r['explored_area_mean']:.1f} | {r['collisions_mean']:.1f} | "
                      f"{r['return_mean']:.0f} |")
+    return "\n".join(lines)
+
+
+def paired_table(report: dict[str, Any]) -> str:
+    """Markdown: each trained policy minus every other agent, paired, with 95% CIs."""
+    lines = []
+    for name, p in report.get("policies", {}).items():
+        extra = []
+        if "ratio_to_random" in p:
+            extra.append(f"final error / random's {p['ratio_to_random']:.3f}")
+        if "steps_to_uniform_final" in p:
+            extra.append(f"reaches uniform's final error at step {p['steps_to_uniform_final']}")
+        lines += [f"{name} minus each agent, final STFT L1 (1e-3), paired; "
+                  + "; ".join(extra), "", "| agent | mean | 95% CI |", "|---|---|---|"]
+        lines += [f"| {o} | {s['mean'] * 1e3:+.3f} | [{s['ci95_low'] * 1e3:+.3f}, "
+                  f"{s['ci95_high'] * 1e3:+.3f}] |" for o, s in p["paired"].items()]
+        lines.append("")
     return "\n".join(lines)
 
 
@@ -194,6 +256,9 @@ def cmd_eval_agents(a: EvalAgentsArgs) -> int:
     out = Path(a.out)
     write_json_atomic(out.with_suffix(".json"), report)
     table = agents_table(report)
+    paired = paired_table(report)
+    if paired:
+        table += "\n\n" + paired
     write_text_atomic(out.with_suffix(".md"), table + "\n")
     plot_curves(report, out.with_suffix(".png"))
     print(table)

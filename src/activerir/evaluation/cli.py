@@ -18,6 +18,7 @@ from activerir.evaluation.renderer_eval import (
     markdown_table,
     plot_reports,
 )
+from activerir.evaluation.reproduce import ReproduceArgs, cmd_reproduce
 from activerir.evaluation.weights import (
     PublishArgs,
     PublishPolicyArgs,
@@ -129,6 +130,8 @@ COMMANDS = {
                       "does where the samples are taken matter? noise, context size, oracle", ()),
     "eval-renderer": (EvalRendererArgs, cmd_eval_renderer,
                       "evaluate acoustic models over context sizes", ()),
+    "reproduce": (ReproduceArgs, cmd_reproduce,
+                  "the paper's experiments on our scenes: Table I, II, figures, one report", ()),
     "publish-weights": (PublishArgs, cmd_publish,
                         "package a trained FS-RIR checkpoint with its card", ()),
     "publish-policy": (PublishPolicyArgs, cmd_publish_policy,

@@ -277,7 +277,8 @@ def plot(report: dict[str, object], out: str | Path) -> Path:
     return save_figure_atomic(fig, out)
 
 
-def cmd_eval_headroom(a: HeadroomArgs) -> int:
+def run_headroom(a: HeadroomArgs, echo: bool = False) -> dict[str, object]:
+    """Measure, write ``a.json`` (with a .md beside it) and ``a.plot``; the report."""
     from tqdm import tqdm
 
     from activerir.data.build import load_split
@@ -286,7 +287,7 @@ def cmd_eval_headroom(a: HeadroomArgs) -> int:
     from activerir.models.baselines import MeanEchoModel
 
     if a.budget < 1 or a.oracle_candidates < 1 or a.contexts_per_scene < 1:
-        raise SystemExit(f"--budget {a.budget}, --oracle-candidates {a.oracle_candidates} and "
+        raise ValueError(f"--budget {a.budget}, --oracle-candidates {a.oracle_candidates} and "
                          f"--contexts-per-scene {a.contexts_per_scene} must be at least 1")
     scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
     prof = scenes[0].spec_profile
@@ -311,13 +312,25 @@ def cmd_eval_headroom(a: HeadroomArgs) -> int:
         "summary": summary, "per_scene": per_scene, "seconds": time.perf_counter() - t0,
     }
     text = markdown(report)
-    print(text)
+    if echo:
+        print(text)
     if a.json:
         write_json_atomic(a.json, report)
         md = Path(a.json).with_suffix(".md")
         write_text_atomic(md, text)
-        print(f"wrote {a.json} and {md}")
+        if echo:
+            print(f"wrote {a.json} and {md}")
     if a.plot:
-        print(f"wrote {plot(report, a.plot)}")
-    print(json.dumps(summary["ratios"]))
+        path = plot(report, a.plot)
+        if echo:
+            print(f"wrote {path}")
+    return report
+
+
+def cmd_eval_headroom(a: HeadroomArgs) -> int:
+    try:
+        report = run_headroom(a, echo=True)
+    except ValueError as exc:
+        raise SystemExit(str(exc)) from None
+    print(json.dumps(report["summary"]["ratios"]))  # type: ignore[index]
     return 0

@@ -1,0 +1,288 @@
+"""``activerir reproduce``: the paper's experiments on our scenes, as one report.
+
+One command writes ``OUT/README.md`` with its figures and JSON beside it, every number in it
+measured by this run (or read from the headroom report it names, which says so):
+
+- **Table I** (the paper's main comparison): every baseline agent and the committed policies on
+  the same seeded test episodes, scored by the frozen renderer against the low-noise ground
+  truth, with paired differences and 95% confidence intervals (``eval-agents``);
+- **Table II** (reward ablations): one row per ablation; those without committed weights are
+  listed as not trained rather than left out;
+- **Fig. 3**: error against time step per agent;
+- **Fig. 4**: the renderer with uniformly random samples against context size, beside the
+  agents' final errors, and how many random samples match the best policy's 20;
+- **the headroom** (``eval-headroom``): noise, context size and the greedy oracle;
+- a summary that sets each of the paper's claims beside what we measured, holding or not.
+
+``--quick`` runs the same pipeline on the tiny profile (built on first use), with the
+nearest-echo renderer and short episodes: the test suite runs it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from activerir.io import save_figure_atomic, write_json_atomic, write_text_atomic
+
+REPORT_FORMAT_VERSION = 1
+#: the paper's MP3D results (STFT L1, 1e-3; reference.md Sec. 1)
+PAPER_TABLE_I = {"greedy": 14.46, "forward": 14.68, "random": 13.04, "activerir": 8.08}
+PAPER_TABLE_II = {"uniform sampling": 8.24, "V": 8.15, "N": 8.11, "V+N": 8.15, "V+A": 8.21,
+                  "N+A": 8.15, "local acoustic": 8.11, "ActiveRIR (V+N+A)": 8.08}
+PAPER_RANDOM_SAMPLES_TO_MATCH = 86
+#: Table II rows: label -> the ``train-policy --reward`` name whose committed weights score it
+ABLATIONS = {"uniform sampling": "uniform-sampling", "V": "coverage", "N": "novelty",
+             "V+N": "exploration", "V+A": "coverage-acoustic", "N+A": "novelty-acoustic",
+             "local acoustic": "local", "ActiveRIR (V+N+A)": "activerir"}
+BASELINE_AGENTS = ("random", "forward", "greedy", "uniform", "frontier")
+
+
+@dataclass(frozen=True)
+class ReproduceArgs:
+    """activerir reproduce"""
+
+    out: str = "results/report"  # folder of the report (README.md, figures, JSON)
+    quick: bool = False  # tiny profile, nearest-echo renderer, short episodes (a smoke run)
+    root: str = "data"  # dataset root
+    profile: str = "cpu"  # dataset profile (quick: tiny)
+    split: str = "test"  # split the episodes run on
+    model: str = "default"  # renderer: default (committed FS-RIR), nearest, or a .pt
+    episodes_per_scene: int = 8  # seeded episodes per scene and agent (Table I and II)
+    time_budget: int = 200  # T (quick: 40)
+    sample_budget: int = 20  # N (quick: 5)
+    num_scenes: int | None = None  # only the first N scenes of the split
+    context_sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80)  # Fig. 4's random contexts
+    headroom: str = "results/headroom_test.json"  # a headroom report to include ('' = run it)
+    weights_dir: str = ""  # where policy-<reward>.pt live ('' = the committed assets)
+    progress: bool = True  # show progress bars
+
+
+def _resolved(a: ReproduceArgs) -> ReproduceArgs:
+    if not a.quick:
+        return a
+    return replace(a, profile="tiny", model="nearest", episodes_per_scene=min(
+        a.episodes_per_scene, 2), time_budget=40, sample_budget=5, context_sizes=(1, 2, 5),
+        headroom="")
+
+
+def policy_weights(weights_dir: str) -> dict[str, Path]:
+    """Committed policy weights by reward name: ``policy-cpu.pt`` is the ActiveRIR reward's,
+    ``policy-<reward>.pt`` an ablation's."""
+    from activerir.models.pretrained import ASSETS
+
+    folder = Path(weights_dir) if weights_dir else ASSETS
+    found = {}
+    for reward in ABLATIONS.values():
+        name = "policy-cpu.pt" if reward == "activerir" else f"policy-{reward}.pt"
+        if (folder / name).exists():
+            found[reward] = folder / name
+    return found
+
+
+def samples_to_match(sizes: list[int], errors: list[float], level: float) -> float | None:
+    """Random-context size at which the renderer's error curve reaches ``level`` (log-linear
+    interpolation between measured sizes); None if it never does."""
+    for i in range(len(sizes) - 1):
+        (s0, e0), (s1, e1) = (sizes[i], errors[i]), (sizes[i + 1], errors[i + 1])
+        if e0 > level >= e1:
+            f = (e0 - level) / max(e0 - e1, 1e-12)
+            return float(math.exp(math.log(s0) + f * (math.log(s1) - math.log(s0))))
+    return float(sizes[0]) if errors and errors[0] <= level else None
+
+
+def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
+    from activerir.data.build import BuildConfig, build_split, load_split
+    from activerir.evaluation.agents_eval import (
+        EvalAgentsArgs,
+        agents_table,
+        evaluate_agents,
+        paired_table,
+        plot_curves,
+        policy_summary,
+    )
+    from activerir.evaluation.cli import model_factory
+    from activerir.evaluation.renderer_eval import EvalSettings, evaluate
+
+    a = _resolved(a)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    if a.quick:
+        build_split(BuildConfig(split=a.split, profile=a.profile, root=a.root))
+    scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
+    weights = policy_weights(a.weights_dir)
+    labels = {str(p): ("policy-" + r) for r, p in weights.items()}
+    agents = list(BASELINE_AGENTS) + [str(p) for p in weights.values()]
+    eval_args = EvalAgentsArgs(agents=",".join(agents), split=a.split,
+                               episodes_per_scene=a.episodes_per_scene, model=a.model,
+                               profile=a.profile, root=a.root, num_scenes=a.num_scenes,
+                               time_budget=a.time_budget, sample_budget=a.sample_budget,
+                               out=str(out / "agents"))
+    report = evaluate_agents(eval_args, progress=a.progress)
+    write_json_atomic(out / "agents.json", report)
+    plot_curves(report, out / "fig3_error_vs_step.png")
+    by_reward = {r: _label(report, str(p), labels) for r, p in weights.items()}
+
+    # Fig. 4: the renderer with uniformly random samples against context size
+    name, factory = model_factory(a.model, scenes[0].spec_profile)
+    curve = evaluate(factory, scenes, EvalSettings(context_sizes=a.context_sizes,
+                                                   contexts_per_scene=2, waveform_metrics=False),
+                     name=name, progress=a.progress)
+    sizes = [int(r["context_size"]) for r in curve["rows"]]
+    errors = [float(r["stft_l1_mean"]) for r in curve["rows"]]
+    best = min(report["agents"], key=lambda n: report["agents"][n]["final_error_mean"])
+    policy = by_reward.get("activerir")
+    match_level = report["agents"][policy or best]["final_error_mean"]
+    fig4 = _plot_fig4(sizes, errors, report, out / "fig4_random_samples.png")
+
+    headroom = _headroom(a, out)
+    results: dict[str, Any] = {
+        "format_version": REPORT_FORMAT_VERSION, "kind": "activerir-reproduce",
+        "args": asdict(a), "renderer": report["model"], "episodes_per_agent":
+            len(next(iter(report["agents"].values()))["episodes"]),
+        "table_i": {n: r["final_error_mean"] for n, r in report["agents"].items()},
+        "table_ii": {label: report["agents"][by_reward[r]]["final_error_mean"]
+                     if r in by_reward else None for label, r in ABLATIONS.items()},
+        "policies": {by_reward[r]: policy_summary(report, by_reward[r]) for r in by_reward},
+        "fig4": {"sizes": sizes, "stft_l1": errors, "level_agent": policy or best,
+                 "random_samples_to_match": samples_to_match(sizes, errors, match_level)},
+        "headroom": headroom, "best_agent": best, "activerir_agent": policy,
+    }
+    results["seconds"] = time.perf_counter() - t0
+    write_json_atomic(out / "results.json", results)
+    text = _readme(results, agents_table(report), paired_table(report), a)
+    write_text_atomic(out / "README.md", text)
+    results["files"] = [str(p) for p in (out / "README.md", fig4,
+                                         out / "fig3_error_vs_step.png")]
+    return results
+
+
+def _label(report: dict[str, Any], spec: str, labels: dict[str, str]) -> str:
+    for name, r in report["agents"].items():
+        if r["spec"] == spec:
+            return name
+    return labels[spec]
+
+
+def _headroom(a: ReproduceArgs, out: Path) -> dict[str, Any] | None:
+    """The headroom ratios: read from ``a.headroom`` when it names a report of this split and
+    profile, else measured here (small settings in quick mode)."""
+    from activerir.evaluation.headroom import HeadroomArgs, run_headroom
+
+    path = Path(a.headroom) if a.headroom else None
+    if path is not None and path.exists():
+        rep = json.loads(path.read_text())
+        if rep.get("split") == a.split and rep.get("profile") == a.profile:
+            return {"source": str(path), "ratios": rep["summary"]["ratios"],
+                    "seconds": rep.get("seconds")}
+    h = HeadroomArgs(model=a.model, split=a.split, profile=a.profile, root=a.root,
+                     num_scenes=a.num_scenes, context_sizes=(1, 5, 20) if a.quick else
+                     a.context_sizes, contexts_per_scene=1 if a.quick else 3,
+                     budget=a.sample_budget, oracle_candidates=4 if a.quick else 32,
+                     json=str(out / "headroom.json"), plot=str(out / "headroom.png"),
+                     progress=a.progress)
+    rep = run_headroom(h)
+    return {"source": h.json, "ratios": rep["summary"]["ratios"], "seconds": rep["seconds"]}
+
+
+def _plot_fig4(sizes: list[int], errors: list[float], report: dict[str, Any], path: Path
+               ) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    ax.plot(sizes, [e * 1e3 for e in errors], "o-", color="k",
+            label="renderer, uniformly random samples")
+    for i, (name, r) in enumerate(sorted(report["agents"].items())):
+        ax.axhline(r["final_error_mean"] * 1e3, color=f"C{i}", ls="--", lw=1,
+                   label=f"{name} ({r['samples_mean']:.0f} samples)")
+    ax.set_xscale("log")
+    ax.set_xlabel("random samples in the context")
+    ax.set_ylabel("STFT L1 (1e-3), low-noise ground truth")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return save_figure_atomic(fig, path)
+
+
+def _claims(r: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
+    """(claim, paper, ours, holds) rows of the summary."""
+    t1 = r["table_i"]
+    rows: list[tuple[str, str, str, bool | None]] = []
+    pol = r["policies"].get(r["activerir_agent"] or "")
+    if pol is not None and "ratio_to_random" in pol:
+        beats = all(p["ci95_high"] < 0 for p in pol["paired"].values())
+        rows.append(("ActiveRIR beats every baseline (paired 95% CI below 0)", "yes",
+                     "yes" if beats else "no", beats))
+        rows.append(("ActiveRIR / Random final error", f"{8.08 / 13.04:.2f}",
+                     f"{pol['ratio_to_random']:.2f}", pol["ratio_to_random"] <= 0.8))
+    else:
+        rows.append(("ActiveRIR beats every baseline", "yes", "no committed policy", None))
+    if "random" in t1 and "greedy" in t1:
+        rows.append(("Random beats Greedy", "yes (13.04 vs 14.46)",
+                     f"{'yes' if t1['random'] < t1['greedy'] else 'no'} ({t1['random'] * 1e3:.2f}"
+                     f" vs {t1['greedy'] * 1e3:.2f})", t1["random"] < t1["greedy"]))
+    m = r["fig4"]["random_samples_to_match"]
+    n = r["args"]["sample_budget"]
+    rows.append((f"random samples the renderer needs to match {r['fig4']['level_agent']}'s {n}",
+                 str(PAPER_RANDOM_SAMPLES_TO_MATCH), "never (within the sizes tried)"
+                 if m is None else f"{m:.0f}", None if m is None else m > n))
+    h = r["headroom"]
+    key = f"oracle{n}_over_random{n}"
+    if h is not None and key in h["ratios"]:
+        o = h["ratios"][key]
+        rows.append((f"where the samples are taken matters: greedy oracle {n} / random {n}",
+                     "0.62 (ActiveRIR / Random agent)", f"{o:.2f}", o <= 0.75))
+    return rows
+
+
+def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs) -> str:
+    yes = {True: "holds", False: "**does not hold**", None: "n/a"}
+    cmd = "activerir reproduce" + (" --quick" if a.quick else "") + f" --out {a.out}"
+    lines = [f"# ActiveRIR reproduced on our scenes ({a.profile} profile, {a.split} split)", "",
+             f"Regenerate with `{cmd}` ({r['seconds'] / 60:.1f} min on this machine). Every "
+             "number below was measured by that command, except the headroom ratios, which "
+             f"come from `{(r['headroom'] or {}).get('source')}`. STFT L1 in 1e-3 against the "
+             f"low-noise ground truth; renderer {r['renderer']}; "
+             f"{r['episodes_per_agent']} seeded episodes per agent.", "",
+             "## Summary: the paper's claims, as measured", "",
+             "| claim | paper (MP3D) | ours | |", "|---|---|---|---|"]
+    lines += [f"| {c} | {p} | {o} | {yes[h]} |" for c, p, o, h in _claims(r)]
+    lines += ["", "## Table I: agents", "", table_i, "",
+              "Paper (MP3D): " + ", ".join(f"{k} {v}" for k, v in PAPER_TABLE_I.items()), ""]
+    lines += [paired, ""]
+    lines += ["## Table II: reward ablations", "", "| reward | paper | ours |", "|---|---|---|"]
+    for label, v in r["table_ii"].items():
+        ours = "not trained (no committed weights)" if v is None else f"{v * 1e3:.3f}"
+        lines.append(f"| {label} | {PAPER_TABLE_II[label]} | {ours} |")
+    f4 = r["fig4"]
+    lines += ["", "## Figures", "", "Fig. 3, error against time step:", "",
+              "![error vs step](fig3_error_vs_step.png)", "",
+              "Fig. 4, the renderer with uniformly random samples against context size, beside "
+              "the agents' final errors:", "", "![random samples](fig4_random_samples.png)", "",
+              "| random samples | " + " | ".join(str(s) for s in f4["sizes"]) + " |",
+              "|---|" + "---|" * len(f4["sizes"]),
+              "| STFT L1 | " + " | ".join(f"{e * 1e3:.2f}" for e in f4["stft_l1"]) + " |", ""]
+    if r["headroom"] is not None:
+        lines += ["## Headroom", "", "| ratio | measured |", "|---|---|"]
+        lines += [f"| {k} | {v:.3f} |" for k, v in r["headroom"]["ratios"].items()]
+        lines.append("")
+    return "\n".join(lines)
+
+
+def cmd_reproduce(a: ReproduceArgs) -> int:
+    try:
+        r = run_reproduce(a)
+    except (FileNotFoundError, ValueError) as exc:
+        raise SystemExit(str(exc)) from None
+    print(f"wrote {Path(a.out) / 'README.md'} ({r['seconds'] / 60:.1f} min)")
+    print(json.dumps({"table_i": r["table_i"], "best_agent": r["best_agent"],
+                      "random_samples_to_match": r["fig4"]["random_samples_to_match"]}))
+    return 0

@@ -1,0 +1,66 @@
+"""``activerir reproduce --quick``: the whole report pipeline on the tiny data, and its statistics."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from activerir.cli import main
+from activerir.evaluation.agents_eval import paired_stats, steps_to_reach
+from activerir.evaluation.reproduce import ABLATIONS, samples_to_match
+
+
+def test_quick_report_has_both_tables_figures_and_claims(tiny_root, tmp_path, capsys) -> None:
+    out = tmp_path / "report"
+    assert main(["reproduce", "--quick", "--root", str(tiny_root), "--out", str(out),
+                 "--no-progress"]) == 0
+    assert "README.md" in capsys.readouterr().out
+    text = (out / "README.md").read_text()
+    for heading in ("## Summary", "## Table I", "## Table II", "## Figures", "## Headroom"):
+        assert heading in text
+    for fig in ("fig3_error_vs_step.png", "fig4_random_samples.png", "headroom.png"):
+        assert (out / fig).read_bytes()[:4] == b"\x89PNG" and f"({fig})" in text or \
+            fig == "headroom.png"
+    res = json.loads((out / "results.json").read_text())
+    assert res["kind"] == "activerir-reproduce" and res["args"]["profile"] == "tiny"
+    # Table I: every baseline ran the same number of episodes; Table II lists every ablation,
+    # those without weights as not trained
+    assert {"random", "forward", "greedy", "uniform", "frontier"} <= set(res["table_i"])
+    assert set(res["table_ii"]) == set(ABLATIONS)
+    untrained = [k for k, v in res["table_ii"].items() if v is None]
+    assert text.count("not trained") == len(untrained)
+    # every number in the table is the one measured: the random agent's row
+    assert f"| random | {res['table_i']['random'] * 1e3:.3f} |" in text
+    # the renderer curve has one value per context size, and it falls from 1 sample
+    assert res["fig4"]["sizes"] == [1, 2, 5]
+    assert res["fig4"]["stft_l1"][-1] < res["fig4"]["stft_l1"][0]
+    assert set(res["headroom"]["ratios"]) >= {"oracle5_over_random5", "fsrir5_over_fsrir1"}
+    # the committed policy against each baseline, paired, with what the policy issue asks
+    (pol,) = res["policies"].values()
+    assert {"random", "forward", "greedy", "uniform", "frontier"} <= set(pol["paired"])
+    assert pol["ratio_to_random"] == pytest.approx(
+        pol["final_error_mean"] / res["table_i"]["random"])
+    for s in pol["paired"].values():
+        assert s["ci95_low"] <= s["mean"] <= s["ci95_high"] and s["episodes"] == 2
+
+
+def test_paired_statistics() -> None:
+    rep = {"agents": {
+        "a": {"episodes": [{"final_error": v} for v in (1.0, 2.0, 3.0, 4.0)]},
+        "b": {"episodes": [{"final_error": v} for v in (2.0, 2.5, 4.0, 5.5)]}}}
+    s = paired_stats(rep, "a", "b")  # differences -1, -0.5, -1, -1.5: mean -1, sd 0.408
+    assert s["mean"] == pytest.approx(-1.0) and s["episodes"] == 4
+    half = 3.182446 * np.std([-1, -0.5, -1, -1.5], ddof=1) / 2  # t(0.975, 3) sd / sqrt(4)
+    assert s["ci95_low"] == pytest.approx(-1.0 - half, rel=1e-5)
+    assert s["ci95_high"] == pytest.approx(-1.0 + half, rel=1e-5) and s["ci95_high"] < 0
+
+
+def test_curve_crossings() -> None:
+    assert steps_to_reach([5.0, 4.0, 3.0, 3.0, 2.0], 3.0) == 2
+    assert steps_to_reach([5.0, 4.0], 1.0) is None
+    # error 8 at 10 samples, 4 at 100: error 6 is reached halfway on the log axis, ~31.6
+    assert samples_to_match([1, 10, 100], [10.0, 8.0, 4.0], 6.0) == pytest.approx(10 ** 1.5)
+    assert samples_to_match([1, 10], [10.0, 8.0], 2.0) is None
+    assert samples_to_match([1, 10], [1.0, 0.5], 2.0) == 1.0
