@@ -1,4 +1,4 @@
-"""``activerir reproduce --quick``: the whole report pipeline on the tiny data, and its statistics."""
+"""``activerir reproduce --quick``: the report pipeline on the tiny data, and its statistics."""
 
 from __future__ import annotations
 

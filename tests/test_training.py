@@ -97,3 +97,20 @@ def test_noise_floor_covers_every_metric(tiny_data):
                                           rel=1e-5)
     assert 0 < fm["stft_l1"] < noise_floor(d)
     assert 0 < fm["drr_error_db"] < 20 and 0 < fm["c50_error_db"] < 20
+
+
+def test_waveform_metrics_score_against_the_low_noise_ground_truth(tiny_data):
+    """Predicting the low-noise ground truth's magnitude exactly gives zero RT60, DRR and C50
+    error (both waveforms take the stored render's phase); predicting the single render's own
+    magnitude, which a noisy-waveform metric would call perfect, does not."""
+    from activerir.acoustics.spectrogram import stft_mag
+    from activerir.data.contexts import eval_targets
+    from activerir.evaluation.renderer_eval import score
+
+    d = tiny_data["test"][0]
+    exact = score(eval_targets(d), d)
+    for k in ("stft_l1", "drr_error_db", "c50_error_db"):
+        assert np.nanmax(exact[k]) < 1e-3, k
+    assert np.nanmax(exact["rt60_error_s"]) < 1e-3
+    single = score(stft_mag(d.eval_wave.astype(np.float32), d.spec_profile).numpy(), d)
+    assert np.nanmean(single["drr_error_db"]) > 0.05

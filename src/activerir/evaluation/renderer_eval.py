@@ -4,9 +4,15 @@ Errors are against the low-noise ground truth (the mean of many independent rend
 :mod:`activerir.acoustics.clean`). Contexts are fixed and seeded: drawn uniformly without
 replacement over a scene's echo poses (the paper's "random with floorplan" setting), for each
 requested context size; the queries are the scene's 60 evaluation queries. Reported per context
-size: STFT L1 (mean and median over queries), RT60, DRR and C50 errors (waveforms from the
-predicted magnitude and the ground-truth phase), the engine's noise floor, and a per-scene
-breakdown.
+size: STFT L1 (mean and median over queries), RT60, DRR and C50 errors, the engine's noise
+floor, and a per-scene breakdown.
+
+The waveform metrics compare waveforms made with one phase, the stored render's: the
+prediction's magnitude with it, against the low-noise ground truth's magnitude with it. Scoring
+them against the single render's own waveform instead measured mostly that render's noise (a
+second render's DRR error was 6.0 dB against it); on the first 6 test scenes with 20 random
+samples the committed FS-RIR's DRR error was 8.33 dB against the single render and 6.84 dB
+against the low-noise one (the nearest echo's 7.80 and 7.72).
 """
 
 from __future__ import annotations
@@ -40,7 +46,7 @@ def score(pred_mag: np.ndarray, d: SceneData, waveform_metrics: bool = True
           ) -> dict[str, np.ndarray]:
     """Per-query errors of predicted magnitudes (K, 2, F, T) against the evaluation queries."""
     gt_wave = d.eval_wave.astype(np.float32)  # the phase for the waveform metrics
-    gt = torch.as_tensor(eval_targets(d))  # the low-noise ground truth
+    gt = torch.as_tensor(eval_targets(d))  # the low-noise ground truth (magnitudes)
     pred = torch.as_tensor(pred_mag, dtype=torch.float32)
     out = {"stft_l1": stft_l1(pred, gt).numpy()}
     if waveform_metrics:
@@ -53,19 +59,11 @@ def score(pred_mag: np.ndarray, d: SceneData, waveform_metrics: bool = True
 
         wave = waveform_from_magnitude(pred, gt_wave, d.spec_profile)
         wave = np.asarray(wave, dtype=np.float32)
-        gt_cut = _cut(gt_wave, d)
+        gt_cut = waveform_from_magnitude(gt, gt_wave, d.spec_profile)  # low-noise, same phase
         out["rt60_error_s"] = np.asarray(rt60_error(wave, gt_cut))
         out["drr_error_db"] = np.asarray(drr_error(wave, gt_cut))
         out["c50_error_db"] = np.asarray(c50_error(wave, gt_cut))
     return out
-
-
-def _cut(wave: np.ndarray, d: SceneData) -> np.ndarray:
-    p = d.profile
-    w = wave[..., p.drop: p.drop + p.length]
-    if w.shape[-1] < p.length:
-        w = np.pad(w, [(0, 0)] * (w.ndim - 1) + [(0, p.length - w.shape[-1])])
-    return w
 
 
 def noise_floor(d: SceneData) -> float:
