@@ -472,7 +472,7 @@ def test_locality_bias_makes_queries_listen_to_nearby_samples() -> None:
     ctx = Context(poses, ctx.echo_mag, ctx.rgb, ctx.depth)
     q = Queries(src=np.array([[1.2, 1.0]]), rcv=np.array([[1.0, 1.4, 0.0]]))
     with torch.no_grad():
-        model.locality.weight.fill_(3.0)  # e^-3 per metre: samples 8 m away hardly count
+        model.locality.weight.fill_(3.0 / model.locality.SCALE)  # 3 logits per metre
 
     def swapped_echo(i: int) -> np.ndarray:
         echo = ctx.echo_mag.copy()

@@ -232,8 +232,13 @@ class LocalityBias(nn.Module):
 
     For head h, query k and context sample c: ``-(w_h0 d(src_k, x_c) + w_h1 d(rcv_k, x_c))``
     with ``x_c`` the sample's position; the same for every modality token of the sample. The
-    weights start at zero (no bias), and training may make them either sign.
+    weights start at zero (no bias), and training may make them either sign. They are stored
+    divided by ``SCALE``: Adam moves a parameter by about the learning rate per step whatever
+    its gradient, and at the renderer's 1e-4 a weight of order 1 per metre would take 10,000
+    steps (measured: 0.01 after 119 steps unscaled).
     """
+
+    SCALE = 50.0
 
     def __init__(self, n_heads: int) -> None:
         super().__init__()
@@ -246,7 +251,7 @@ class LocalityBias(nn.Module):
         xy = ctx_pose[..., :2]
         d_src = torch.cdist(q_src, xy)  # (B, K, C)
         d_rcv = torch.cdist(q_rcv[..., :2], xy)  # (B, K, C)
-        w = self.weight[None, :, :, None, None]  # (1, H, 2, 1, 1)
+        w = self.SCALE * self.weight[None, :, :, None, None]  # (1, H, 2, 1, 1) per metre
         bias = -(w[:, :, 0] * d_src[:, None] + w[:, :, 1] * d_rcv[:, None])  # (B, H, K, C)
         return bias.repeat(1, 1, 1, modalities)  # (B, H, K, M*C), modality-major like memory
 
