@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from flat_mesh import (
     FLAT_LABEL_MAP,
+    FLOOR_AREA,
     FREE_BEDROOM,
     FREE_LIVING,
     IN_CABINET,
@@ -57,12 +58,12 @@ def flat(flat_files: tuple[Path, Path]) -> Scene:
 
 def test_the_flat_imports_with_its_named_parts_and_label_map(flat: Scene) -> None:
     names = [name for name, _ in flat.meta["parts"]]
-    assert {"Floor", "Ceiling", "Cabinet_tall", "Closet", "Bed_double",
-            "Wall_door_lintel"} <= set(names)
+    assert {"Floor", "Ceiling", "Cabinet_tall", "Closet", "Bed_double", "Bed_guest",
+            "Wall_door_lintel", "Wall_guest_door_lintel"} <= set(names)
     assert sum(n for _, n in flat.meta["parts"]) == len(flat.faces)
     assert set(flat.materials) == {"plaster", "wood_floor", "ceiling_plasterboard", "wood",
                                    "laminate", "upholstery"}
-    assert flat.floor_area == pytest.approx(40.0)  # the 8 x 5 m floor quad
+    assert flat.floor_area == pytest.approx(FLOOR_AREA)  # the two floor quads
 
 
 def test_regression_mesh_without_label_map_is_refused_listing_categories(

@@ -88,7 +88,7 @@ def build_scene(spec: SceneSpec, profile: DataProfile, out_path: Path, threads: 
     from activerir.acoustics.clean import clean_magnitudes
     from activerir.acoustics.engine import AcousticSimulator
     from activerir.scenes.generator import generate_scene
-    from activerir.scenes.navgrid import NavConfig, build_navgrid
+    from activerir.scenes.navgrid import NavConfig, build_navgrid, navgrid_report
     from activerir.vision.camera import CameraConfig, RGBDCamera
 
     t0 = time.perf_counter()
@@ -129,7 +129,8 @@ def build_scene(spec: SceneSpec, profile: DataProfile, out_path: Path, threads: 
         "scene_id": spec.name, "dataset_profile": profile.name,
         "spec_profile": profile.spec_profile, "scene_digest": scene.digest(),
         "scene_kind": scene.kind, "scene_seed": scene.seed, "floor_area": scene.floor_area,
-        "num_nodes": grid.num_nodes, "noise_floor_stft_l1": noise_floor,
+        "num_nodes": grid.num_nodes, "navgrid": navgrid_report(grid),
+        "noise_floor_stft_l1": noise_floor,
         "clean_renders": clean.renders, "clean_residual_stft_l1": float(clean.residual().mean()),
         "ray_efficiency": float(getattr(sim, "ray_efficiency", float("nan"))),
         "timings": {"scene_s": t_scene - t0, "vision_s": t_vision - t_scene,

@@ -73,12 +73,12 @@ def build_on_the_spot(scene: Scene, profile: str) -> SceneData:
     from activerir.acoustics.engine import AcousticSimulator, EngineConfig
     from activerir.acoustics.spectrogram import get_profile, stft_mag
     from activerir.data.profiles import get_data_profile
-    from activerir.scenes.navgrid import NavConfig, build_navgrid
+    from activerir.scenes.navgrid import NavConfig, navgrid_report, scene_navgrid
     from activerir.vision.camera import CameraConfig, RGBDCamera
 
     prof = get_data_profile(profile)
     spec = get_profile(prof.spec_profile)
-    grid = build_navgrid(scene, NavConfig(spacing=prof.nav_spacing))
+    grid = scene_navgrid(scene, NavConfig(spacing=prof.nav_spacing))  # fitted for a user's mesh
     if grid.num_nodes < 2:
         raise ValueError(f"scene {scene.name} has {grid.num_nodes} navigable node(s); an "
                          "exploration needs a floor of at least two 1 m cells")
@@ -98,7 +98,7 @@ def build_on_the_spot(scene: Scene, profile: str) -> SceneData:
     meta = {"scene_id": scene.name, "dataset_profile": prof.name,
             "spec_profile": prof.spec_profile, "scene_digest": scene.digest(),
             "num_nodes": n, "clean_renders": 2, "built_on_the_spot": True,
-            "config": {"camera": asdict(cam_cfg)}}
+            "navgrid": navgrid_report(grid), "config": {"camera": asdict(cam_cfg)}}
     return SceneData(scene_id=scene.name, dataset_profile=prof.name,
                      spec_profile=prof.spec_profile, nodes=grid.nodes, neighbors=grid.neighbors,
                      geodesic=grid.geodesic.astype(np.float32), rgb=rgb.reshape(n, 4, s, s, 3),

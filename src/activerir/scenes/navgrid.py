@@ -7,13 +7,19 @@ Built from the mesh alone (so it works for imported meshes too):
    from above hits a floor (or rug) face first, and a ray cast up hits a ceiling-level surface;
 3. two 4-neighbours are joined if every point of the straight move between them is clear and
    has floor under it;
-4. only the largest connected component is kept.
+4. only the largest connected component is kept. What the grid leaves out (the discarded
+   components, free floor no kept node stands on) is reported in ``NavGrid.dropped``.
+
+Generated scenes put their walls on multiples of 0.5 m and their doors on the lattice, so the
+default lattice (nodes at k + 0.5 m) fits them. A user's mesh does not: :func:`fit_navgrid`
+tries every sub-metre shift of the lattice (5 cm steps in x and y) and keeps the one whose
+largest component has the most nodes; :func:`scene_navgrid` fits imported meshes only.
 Headings: index k means theta = k * 90 degrees; k = 0 faces +x, counter-clockwise positive.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
@@ -26,6 +32,10 @@ from activerir.scenes.scene import Scene
 
 #: unit steps of the 4 headings: +x, +y, -x, -y
 HEADING_STEPS = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], dtype=np.int64)
+#: side of the cells on which the free floor a grid leaves out is measured (m)
+DROPPED_CELL = 0.1
+#: free floor farther than this many spacings (along x or y) from every kept node is unreached
+REACH = 0.75
 
 
 @dataclass(frozen=True)
@@ -36,7 +46,49 @@ class NavConfig:
     radius: float = 0.2  # agent radius (m)
     body_heights: tuple[float, ...] = (0.12, 0.35, 0.7, 1.1, 1.5, 1.8)  # section heights (m)
     fine: float = 0.05  # raster resolution for clearance (m)
-    offset: float = 0.5  # node coordinates are (i + offset) * spacing
+    # node coordinates are (i + offset) * spacing; a pair shifts x and y apart (fit_navgrid)
+    offset: float | tuple[float, float] = 0.5
+
+
+@dataclass(frozen=True)
+class NavDropped:
+    """What a grid leaves out of the free space.
+
+    ``free_area`` is the floor where the agent's centre fits (its clearance test, on cells of
+    ``cell`` metres); ``unreached`` lists the centres of those cells farther than ``REACH``
+    spacings (along x or y) from every kept node of their free region: a strip behind a bed,
+    a room behind a door the lattice cannot pass.
+    """
+
+    components: tuple[np.ndarray, ...]  # (k, 2) node xy of each discarded component
+    unreached: np.ndarray  # (M, 2) centres of free cells no kept node covers
+    cell: float  # side of those cells (m)
+    free_area: float  # m^2 of floor where the agent's centre fits
+
+    @property
+    def unreached_area(self) -> float:
+        return float(len(self.unreached) * self.cell ** 2)
+
+    @property
+    def discarded_nodes(self) -> int:
+        return int(sum(len(c) for c in self.components))
+
+    def summary(self) -> str:
+        """One line, e.g. ``9.6 of 38.2 m^2 free floor not reached; 2 components (7 nodes)
+        discarded``."""
+        return (f"{self.unreached_area:.1f} of {self.free_area:.1f} m^2 free floor not "
+                f"reached; {len(self.components)} component(s) ({self.discarded_nodes} nodes) "
+                "discarded")
+
+
+@dataclass(frozen=True)
+class NavFit:
+    """The lattice shift :func:`fit_navgrid` chose."""
+
+    offset: tuple[float, float]  # chosen (x, y) offset, in units of the spacing
+    nodes: int  # nodes of the largest component at that offset (the search's count)
+    base_nodes: int  # the same at the configured offset
+    tried: int  # offsets tried
 
 
 @dataclass(frozen=True)
@@ -48,6 +100,8 @@ class NavGrid:
     ij: np.ndarray  # (Nn, 2) int64 integer grid coordinates
     neighbors: np.ndarray  # (Nn, 4) int64 node ahead at heading k, or -1
     floor_z: np.ndarray  # (Nn,) floor height under each node
+    dropped: NavDropped | None = None  # what the grid leaves out of the free space
+    fit: NavFit | None = None  # the lattice shift, for a grid built by fit_navgrid
 
     @property
     def num_nodes(self) -> int:
@@ -73,6 +127,14 @@ class NavGrid:
             raise ValueError(f"position {tuple(p.round(3).tolist())} is not a navigation node "
                              f"(nearest node: {tuple(self.nodes[i].round(3).tolist())})")
         return i
+
+
+def _offset_xy(config: NavConfig) -> np.ndarray:
+    off = np.broadcast_to(np.asarray(config.offset, dtype=np.float64), (2,))
+    if not np.isfinite(off).all():
+        raise ValueError(f"NavConfig.offset={config.offset!r}: expected one or two finite "
+                         "numbers (fractions of the spacing)")
+    return off.copy()
 
 
 def _section_segments(scene: Scene, heights: tuple[float, ...], z0: float) -> np.ndarray:
@@ -123,32 +185,59 @@ def _floor_hits(scene: Scene, xy: np.ndarray, z_top: float, floor_level: float
     return ok & up, z
 
 
-def build_navgrid(scene: Scene, config: NavConfig = NavConfig()) -> NavGrid:
-    """The navigation grid of ``scene`` (see the module docstring)."""
-    floor_faces = scene.face_label == label_index("floor")
-    if not floor_faces.any():
-        raise ValueError(f"scene {scene.name}: no face is labelled 'floor'; cannot navigate")
-    tri = scene.vertices[scene.faces[floor_faces]]
-    up_facing = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2] != 0
-    floor_level = float(np.median(tri[up_facing][:, :, 2])) if up_facing.any() else 0.0
+@dataclass(frozen=True)
+class _FreeSpace:
+    """The clearance raster of one scene and the tests every grid of it shares."""
 
-    lo, hi = scene.bounds[0, :2], scene.bounds[1, :2]
-    res = config.fine
-    origin = lo - 2 * res
-    shape = tuple(np.ceil((hi - lo) / res).astype(int) + 4)
-    segs = _section_segments(scene, config.body_heights, floor_level)
-    occ = _rasterise(segs, origin, shape, res)
-    clearance = ndimage.distance_transform_edt(~occ) * res  # metres to the nearest outline
+    scene: Scene
+    config: NavConfig
+    floor_level: float
+    origin: np.ndarray
+    clearance: np.ndarray  # metres from each fine cell to the nearest obstacle outline
 
-    def clear_at(pts: np.ndarray) -> np.ndarray:
-        idx = np.floor((pts - origin) / res).astype(int)
+    @classmethod
+    def of(cls, scene: Scene, config: NavConfig) -> _FreeSpace:
+        floor_faces = scene.face_label == label_index("floor")
+        if not floor_faces.any():
+            raise ValueError(f"scene {scene.name}: no face is labelled 'floor'; cannot navigate")
+        tri = scene.vertices[scene.faces[floor_faces]]
+        up_facing = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])[:, 2] != 0
+        floor_level = float(np.median(tri[up_facing][:, :, 2])) if up_facing.any() else 0.0
+        lo, hi = scene.bounds[0, :2], scene.bounds[1, :2]
+        res = config.fine
+        origin = lo - 2 * res
+        shape = tuple(np.ceil((hi - lo) / res).astype(int) + 4)
+        occ = _rasterise(_section_segments(scene, config.body_heights, floor_level), origin,
+                         shape, res)
+        clearance = ndimage.distance_transform_edt(~occ) * res
+        return cls(scene, config, floor_level, origin, clearance)
+
+    def clear_at(self, pts: np.ndarray) -> np.ndarray:
+        """True where the agent's body fits at ``pts`` (N, 2)."""
+        res, shape = self.config.fine, self.clearance.shape
+        idx = np.floor((pts - self.origin) / res).astype(int)
         inside = (idx >= 0).all(1) & (idx[:, 0] < shape[0]) & (idx[:, 1] < shape[1])
         out = np.zeros(len(pts), dtype=bool)
         # a fine cell's centre may be up to res/sqrt(2) from the point: be conservative
-        out[inside] = clearance[idx[inside, 0], idx[inside, 1]] >= config.radius + 0.75 * res
+        out[inside] = (self.clearance[idx[inside, 0], idx[inside, 1]]
+                       >= self.config.radius + 0.75 * res)
         return out
 
-    s, off = config.spacing, config.offset
+    def floor_at(self, pts: np.ndarray) -> np.ndarray:
+        """True where a floor is under ``pts`` (N, 2) and something above."""
+        return _floor_hits(self.scene, pts, self.floor_level + 1.5, self.floor_level)[0]
+
+    def segment_steps(self) -> np.ndarray:
+        s, res = self.config.spacing, self.config.fine
+        return np.linspace(0.0, 1.0, max(3, int(np.ceil(s / (0.5 * res))) + 1))
+
+
+def build_navgrid(scene: Scene, config: NavConfig = NavConfig(), *,
+                  _space: _FreeSpace | None = None) -> NavGrid:
+    """The navigation grid of ``scene`` at ``config.offset`` (see the module docstring)."""
+    space = _space or _FreeSpace.of(scene, config)
+    lo, hi = scene.bounds[0, :2], scene.bounds[1, :2]
+    s, off = config.spacing, _offset_xy(config)
     i0 = np.floor(lo / s - off).astype(int) - 1
     i1 = np.ceil(hi / s - off).astype(int) + 1
     gi, gj = np.meshgrid(np.arange(i0[0], i1[0] + 1), np.arange(i0[1], i1[1] + 1), indexing="ij")
@@ -156,14 +245,14 @@ def build_navgrid(scene: Scene, config: NavConfig = NavConfig()) -> NavGrid:
     xy = (ij + off) * s
     inb = ((xy > lo) & (xy < hi)).all(1)
     ij, xy = ij[inb], xy[inb]
-    cand = clear_at(xy)
+    cand = space.clear_at(xy)
     ij, xy = ij[cand], xy[cand]
-    has_floor, fz = _floor_hits(scene, xy, floor_level + 1.5, floor_level)
+    has_floor, fz = _floor_hits(scene, xy, space.floor_level + 1.5, space.floor_level)
     ij, xy, fz = ij[has_floor], xy[has_floor], fz[has_floor]
 
     lookup = {tuple(p): n for n, p in enumerate(ij.tolist())}
     nbr = np.full((len(ij), 4), -1, dtype=np.int64)
-    steps = np.linspace(0.0, 1.0, max(3, int(np.ceil(s / (0.5 * res))) + 1))
+    steps = space.segment_steps()
     for k, step in enumerate(HEADING_STEPS[:2]):  # +x and +y; the reverse edges mirror them
         cand_pairs = [(a, lookup.get((p[0] + step[0], p[1] + step[1])))
                       for a, p in enumerate(ij.tolist())]
@@ -172,12 +261,10 @@ def build_navgrid(scene: Scene, config: NavConfig = NavConfig()) -> NavGrid:
             continue
         pa, pb = xy[pairs[:, 0]], xy[pairs[:, 1]]
         pts = pa[:, None] + steps[None, :, None] * (pb - pa)[:, None]  # (E, S, 2)
-        free = clear_at(pts.reshape(-1, 2)).reshape(len(pairs), len(steps)).all(1)
-        mids = 0.5 * (pa + pb)
-        quarter = pa + 0.25 * (pb - pa), pa + 0.75 * (pb - pa)
+        free = space.clear_at(pts.reshape(-1, 2)).reshape(len(pairs), len(steps)).all(1)
         floor_ok = np.ones(len(pairs), dtype=bool)
-        for m in (mids, *quarter):
-            floor_ok &= _floor_hits(scene, m, floor_level + 1.5, floor_level)[0]
+        for t in (0.25, 0.5, 0.75):
+            floor_ok &= space.floor_at(pa + t * (pb - pa))
         good = pairs[free & floor_ok]
         nbr[good[:, 0], k] = good[:, 1]
         nbr[good[:, 1], k + 2] = good[:, 0]
@@ -189,9 +276,142 @@ def build_navgrid(scene: Scene, config: NavConfig = NavConfig()) -> NavGrid:
     src, kk = np.nonzero(nbr >= 0)
     adj = coo_matrix((np.ones(len(src)), (src, nbr[src, kk])), shape=(n, n))
     _, comp = connected_components(adj, directed=False)
-    keep = comp == np.bincount(comp).argmax()
+    sizes = np.bincount(comp)
+    keep = comp == sizes.argmax()
+    others = [c for c in np.argsort(-sizes, kind="stable") if c != sizes.argmax()]
     remap = np.full(n, -1, dtype=np.int64)
     remap[keep] = np.arange(keep.sum())
     nbr = nbr[keep]
     nbr = np.where(nbr >= 0, remap[np.maximum(nbr, 0)], -1)
-    return NavGrid(config=config, nodes=xy[keep], ij=ij[keep], neighbors=nbr, floor_z=fz[keep])
+    dropped = _dropped(space, xy[keep], tuple(xy[comp == c] for c in others))
+    return NavGrid(config=config, nodes=xy[keep], ij=ij[keep], neighbors=nbr, floor_z=fz[keep],
+                   dropped=dropped)
+
+
+def _dropped(space: _FreeSpace, kept: np.ndarray, components: tuple[np.ndarray, ...]
+             ) -> NavDropped:
+    """The free floor (cells of DROPPED_CELL) no kept node reaches: farther than REACH times
+    the spacing (along x or y) from every kept node of the same free region (4-connected free
+    cells), so floor beyond a wall is never reached from the other side."""
+    lo, hi = space.scene.bounds[0, :2], space.scene.bounds[1, :2]
+    c = DROPPED_CELL
+    xs, ys = (np.arange(lo[a] + 0.5 * c, hi[a], c) for a in (0, 1))
+    pts = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)  # (X, Y, 2)
+    free = space.clear_at(pts.reshape(-1, 2)).reshape(pts.shape[:2])
+    free[free] = space.floor_at(pts[free])
+    region, _ = ndimage.label(free)
+    reached = np.zeros_like(free)
+    w = int(np.floor(REACH * space.config.spacing / c + 1e-9))
+    for x, y in kept:
+        i, j = int((x - lo[0]) // c), int((y - lo[1]) // c)
+        if not (0 <= i < free.shape[0] and 0 <= j < free.shape[1]) or not region[i, j]:
+            continue
+        win = np.s_[max(0, i - w): i + w + 1, max(0, j - w): j + w + 1]
+        reached[win] |= region[win] == region[i, j]
+    return NavDropped(components=components, unreached=pts[free & ~reached], cell=c,
+                      free_area=float(free.sum() * c * c))
+
+
+def fit_navgrid(scene: Scene, config: NavConfig = NavConfig(), step: float = 0.05) -> NavGrid:
+    """The grid of ``scene`` at the lattice shift whose largest component has the most nodes.
+
+    Every shift of the lattice by a multiple of about ``step`` in x and in y is scored on one
+    precomputed ``step/2`` raster of the same node and move tests :func:`build_navgrid` makes;
+    ties go to the shift nearest ``config.offset``, so a scene the default lattice fits keeps
+    it. The grid is then built at that shift (``grid.fit`` says which and what it gained).
+    """
+    space = _FreeSpace.of(scene, config)
+    s = config.spacing
+    n = max(4, 4 * round(s / (4 * step)))  # lattice positions per spacing; quarter points too
+    h = s / (2 * n)  # half-step raster: the moves' clearance is tested every half step
+    lo, hi = scene.bounds[0, :2], scene.bounds[1, :2]
+    m0 = np.floor(lo / (2 * h)).astype(int) - 1
+    m1 = np.ceil(hi / (2 * h)).astype(int) + 1
+    xs, ys = (np.arange(2 * m0[a], 2 * m1[a] + 1) * h for a in (0, 1))
+    half = np.stack(np.meshgrid(xs, ys, indexing="ij"), -1)  # (X, Y, 2)
+    clear_h = space.clear_at(half.reshape(-1, 2)).reshape(half.shape[:2])
+    pts = half[::2, ::2]  # the step raster (lattice positions)
+    inb = ((pts > lo) & (pts < hi)).all(-1)
+    floor = np.zeros(inb.shape, dtype=bool)
+    floor[inb] = space.floor_at(pts[inb])
+    node = inb & clear_h[::2, ::2] & floor
+
+    def move_ok(axis: int) -> np.ndarray:
+        """[i, j]: the move of one spacing along ``axis`` from raster point (i, j) is free."""
+        blocked = np.cumsum(np.insert(~clear_h, 0, False, axis=axis), axis=axis)
+        w = 2 * n  # half steps per move
+        span = np.take(blocked, np.arange(w + 1, blocked.shape[axis]), axis=axis) - \
+            np.take(blocked, np.arange(0, blocked.shape[axis] - w - 1), axis=axis)
+        free = (span == 0)[::2, ::2]
+        ok = np.zeros(node.shape, dtype=bool)
+        sl = [slice(None), slice(None)]
+        sl[axis] = slice(0, free.shape[axis])
+        ok[tuple(sl)] = free
+        for q in (n // 4, n // 2, 3 * n // 4, n):
+            ok &= np.roll(floor if q < n else node, -q, axis=axis)
+        return ok & node
+
+    mx, my = move_ok(0), move_ok(1)
+    base = np.round(_offset_xy(config) * n).astype(int) % n
+    x0 = int(np.round(xs[0] / (2 * h)))  # raster index 0 is lattice position x0 (mod n)
+    y0 = int(np.round(ys[0] / (2 * h)))
+    best: tuple[int, float, int, int] | None = None
+    counts = {}
+    for a in range(n):
+        for b in range(n):
+            ia, ib = (a - x0) % n, (b - y0) % n
+            size = _largest_component(node[ia::n, ib::n], mx[ia::n, ib::n], my[ia::n, ib::n])
+            counts[a, b] = size
+            da, db = min(abs(a - base[0]), n - abs(a - base[0])), \
+                min(abs(b - base[1]), n - abs(b - base[1]))
+            key = (-size, float(np.hypot(da, db)), a, b)
+            if best is None or key < best:
+                best = key
+    assert best is not None
+    a, b = best[2], best[3]
+    offset = (a / n, b / n)
+    grid = build_navgrid(scene, replace(config, offset=offset), _space=space)
+    fit = NavFit(offset=offset, nodes=counts[a, b], base_nodes=counts[int(base[0]), int(base[1])],
+                 tried=n * n)
+    return replace(grid, fit=fit)
+
+
+def _largest_component(node: np.ndarray, mx: np.ndarray, my: np.ndarray) -> int:
+    """Nodes in the largest component of a lattice: ``node[i, j]``, moves (i, j) -> (i + 1, j)
+    where ``mx`` and (i, j) -> (i, j + 1) where ``my``."""
+    if not node.any():
+        return 0
+    index = np.full(node.shape, -1, dtype=np.int64)
+    index[node] = np.arange(int(node.sum()))
+    ex = mx[:-1] & node[1:] if node.shape[0] > 1 else np.zeros((0, node.shape[1]), bool)
+    ey = my[:, :-1] & node[:, 1:] if node.shape[1] > 1 else np.zeros((node.shape[0], 0), bool)
+    src = np.concatenate([index[:-1][ex], index[:, :-1][ey]])
+    dst = np.concatenate([index[1:][ex], index[:, 1:][ey]])
+    k = int(node.sum())
+    adj = coo_matrix((np.ones(len(src)), (src, dst)), shape=(k, k))
+    _, comp = connected_components(adj, directed=False)
+    return int(np.bincount(comp).max())
+
+
+def scene_navgrid(scene: Scene, config: NavConfig = NavConfig(), fit: bool | None = None
+                  ) -> NavGrid:
+    """The grid a command uses for ``scene``: fitted (:func:`fit_navgrid`) for an imported
+    mesh, the default lattice for our generated scenes (whose datasets were built on it);
+    ``fit`` forces either."""
+    if fit is None:
+        fit = scene.kind == "imported"
+    return fit_navgrid(scene, config) if fit else build_navgrid(scene, config)
+
+
+def navgrid_report(grid: NavGrid) -> dict[str, object]:
+    """What a grid kept and dropped, as JSON-ready numbers (for metadata and logs)."""
+    out: dict[str, object] = {"nodes": grid.num_nodes, "offset": grid.config.offset}
+    if grid.fit is not None:
+        out["default_offset_nodes"] = grid.fit.base_nodes
+    d = grid.dropped
+    if d is not None:
+        out |= {"free_area_m2": round(d.free_area, 2),
+                "unreached_area_m2": round(d.unreached_area, 2),
+                "discarded_components": len(d.components),
+                "discarded_nodes": d.discarded_nodes}
+    return out

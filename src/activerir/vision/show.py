@@ -54,6 +54,7 @@ def plan_axes(ax, scene: Scene, grid=None, legend: bool = True) -> list:  # noqa
         segs = np.stack([grid.nodes[src], grid.nodes[grid.neighbors[src, k]]], axis=1)
         ax.add_collection(LineCollection(list(segs), colors="tab:blue", linewidths=0.6, alpha=0.7))
         ax.plot(grid.nodes[:, 0], grid.nodes[:, 1], ".", ms=3, color="tab:blue")
+        _draw_dropped(ax, grid)
     lo, hi = scene.bounds
     ax.set_xlim(lo[0] - 0.3, hi[0] + 0.3)
     ax.set_ylim(lo[1] - 0.3, hi[1] + 0.3)
@@ -64,6 +65,24 @@ def plan_axes(ax, scene: Scene, grid=None, legend: bool = True) -> list:  # noqa
     if legend:
         ax.legend(handles=handles, fontsize=6, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     return handles
+
+
+def _draw_dropped(ax, grid) -> None:  # noqa: ANN001
+    """What the grid leaves out: free floor no node reaches (orange), discarded nodes (red x)."""
+    from matplotlib.collections import PolyCollection
+
+    dropped = getattr(grid, "dropped", None)
+    if dropped is None:
+        return
+    if len(dropped.unreached):
+        h = 0.5 * dropped.cell
+        sq = np.array([[-h, -h], [h, -h], [h, h], [-h, h]])
+        ax.add_collection(PolyCollection(dropped.unreached[:, None] + sq[None],
+                                         facecolors="tab:orange", edgecolors="none", alpha=0.45,
+                                         label="free floor no node reaches"))
+    if dropped.components:
+        pts = np.concatenate(dropped.components)
+        ax.plot(pts[:, 0], pts[:, 1], "x", ms=4, color="tab:red", label="discarded nodes")
 
 
 def view_poses(scene: Scene, grid, views: int, seed: int = 0) -> np.ndarray:  # noqa: ANN001
@@ -96,10 +115,10 @@ def show_scene(scene: Scene, out: str | Path, views: int = 4, seed: int = 0) -> 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from activerir.scenes.navgrid import build_navgrid
+    from activerir.scenes.navgrid import scene_navgrid
     from activerir.vision.camera import CameraConfig, RGBDCamera
 
-    grid = build_navgrid(scene)
+    grid = scene_navgrid(scene)
     poses = view_poses(scene, grid, views, seed)
     cam = CameraConfig(size=128)
     rgb, depth = RGBDCamera(scene, cam).render_batch(poses)
@@ -129,9 +148,14 @@ def show_scene(scene: Scene, out: str | Path, views: int = 4, seed: int = 0) -> 
         a2.axis("off")
         if i == n - 1:
             fig.colorbar(im, ax=a2, fraction=0.046, pad=0.04).set_label("m", fontsize=7)
+    fit = "" if grid.fit is None else (f" at a fitted lattice shift {grid.fit.offset} "
+                                       f"(default: {grid.fit.base_nodes} nodes)")
+    dropped = "" if grid.dropped is None else (
+        f"\ndropped (orange: free floor no node reaches, red x: discarded nodes): "
+        f"{grid.dropped.summary()}")
     fig.suptitle(f"{scene.name}: {scene.kind}, {scene.floor_area:.0f} m² floor, "
-                 f"{len(scene.rooms)} rooms, {grid.num_nodes} navigation nodes (blue), "
-                 f"camera views (red)", fontsize=10)
+                 f"{len(scene.rooms)} rooms, {grid.num_nodes} navigation nodes (blue){fit}, "
+                 f"camera views (red){dropped}", fontsize=10)
     fig.tight_layout()
     return save_figure_atomic(fig, out, dpi=110)
 
