@@ -119,7 +119,7 @@ def test_label_map_for_a_non_mesh_or_unmatched_category_is_an_error(
     with pytest.raises(ValueError, match="applies to mesh files"):
         resolve_scene("tiny-train-000-apartment", "tiny", label_map=flat_files[1])
     partial = write_label_map(tmp_path / "partial.json", {"wall": "wall.plaster"})
-    with pytest.raises(KeyError, match=r"\['Bed_double', 'Closet', 'Cabinet_tall', 'Ceiling'"):
+    with pytest.raises(KeyError, match=r"\['Bed_guest', 'Bed_double', 'Closet', 'Cabinet_tall'"):
         resolve_scene(str(flat_files[0]), label_map=partial)
 
 

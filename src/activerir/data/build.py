@@ -208,6 +208,33 @@ def build_split(config: BuildConfig, log: Callable[[str], None] = print) -> list
     return paths
 
 
+def ensure_split(split: str, profile: str = "cpu", root: str | Path = "data",
+                 build_missing: bool = True, log: Callable[[str], None] = print,
+                 switch: str = "") -> list[SceneData]:
+    """Load a built split, first building its missing or stale scenes if ``build_missing``
+    (with a progress bar; files written atomically and hash-checked like every build, so an
+    interrupted first use resumes). Without ``build_missing`` the error of :func:`load_split`
+    says how to build it; ``switch`` names the caller's option that turns building on or off.
+    """
+    try:
+        return load_split(split, profile, root)
+    except (FileNotFoundError, StaleFileError) as exc:
+        if not build_missing:
+            if switch:
+                raise type(exc)(f"{exc} (building on first use is off: {switch})") from exc
+            raise
+        reason = str(exc).split("; run:")[0]
+    prof = get_data_profile(profile)
+    workers = max(1, os.cpu_count() or 1)
+    off = f" ({switch} turns this off)" if switch else ""
+    log(f"activerir: the {prof.name} {split} split under {Path(root).resolve()} is not built "
+        f"({reason}); building its missing scenes now with {workers} worker(s), a one-off that "
+        f"resumes if interrupted{off}")
+    build_split(BuildConfig(split=split, profile=prof.name, root=str(root), workers=workers,
+                            threads=1), log=log)
+    return load_split(split, profile, root)
+
+
 def load_split(split: str, profile: str = "cpu", root: str | Path = "data",
                num_scenes: int | None = None) -> list[SceneData]:
     """Load a built split; a clear error says how to build it if it is missing or stale."""

@@ -49,6 +49,8 @@ from activerir.env.tables import EnvTables, build_env_tables, camera_config
 
 #: environment variables naming the dataset a bare ``gym.make(ENV_ID)`` loads
 ROOT_VAR, PROFILE_VAR = "ACTIVERIR_DATA_ROOT", "ACTIVERIR_DATA_PROFILE"
+#: environment variable: 0 stops a missing dataset from being built on first use
+BUILD_VAR = "ACTIVERIR_BUILD_MISSING"
 ENV_ID = "activerir/ActiveAcousticSampling-v0"
 POSE_BOUND = 1e3  # metres: the relative-pose box (no scene is a kilometre wide)
 ECHO_HIGH = 30.0  # log-magnitude upper bound (|STFT| of a unit-amplitude RIR stays far below)
@@ -79,18 +81,35 @@ def resolve_config(config: EnvConfig | None = None, **overrides: Any) -> EnvConf
     return replace(cfg, **given) if given else cfg
 
 
+def build_missing_default(build_missing: bool | None) -> bool:
+    """``build_missing`` if given, else ``$ACTIVERIR_BUILD_MISSING`` (0/1, default 1)."""
+    if build_missing is not None:
+        return bool(build_missing)
+    value = os.environ.get(BUILD_VAR, "1").strip().lower()
+    if value not in ("0", "1", "false", "true", "no", "yes", ""):
+        raise ValueError(f"${BUILD_VAR}={value!r}: expected 0 (never build a missing dataset) "
+                         "or 1 (build it on first use)")
+    return value not in ("0", "false", "no")
+
+
 def load_scenes(split: str, profile: str | None, data_root: str | Path | None,
-                scenes: Sequence[SceneData] | None) -> list[SceneData]:
+                scenes: Sequence[SceneData] | None, build_missing: bool | None = None
+                ) -> list[SceneData]:
     """The episodes' scenes: ``scenes`` if given, else the built ``split`` under ``data_root``
     (default ``$ACTIVERIR_DATA_ROOT`` or ``data``) of ``profile`` (default
-    ``$ACTIVERIR_DATA_PROFILE`` or ``cpu``). ValueError if a scene's dataset profile is not
-    ``profile``."""
+    ``$ACTIVERIR_DATA_PROFILE`` or ``cpu``), its missing or stale scenes built first unless
+    ``build_missing`` (default ``$ACTIVERIR_BUILD_MISSING``, on) is off. ValueError if a
+    scene's dataset profile is not ``profile``."""
     if scenes is None:
-        from activerir.data.build import load_split
+        import sys
+
+        from activerir.data.build import ensure_split
 
         prof: str | None = profile or os.environ.get(PROFILE_VAR, "cpu")
         root = data_root or os.environ.get(ROOT_VAR, "data")
-        scenes = load_split(split, prof or "cpu", root)
+        scenes = ensure_split(split, prof or "cpu", root, build_missing_default(build_missing),
+                              log=lambda m: print(m, file=sys.stderr, flush=True),
+                              switch=f"build_missing=False or {BUILD_VAR}=0")
     else:
         scenes = list(scenes)
         prof = profile
@@ -146,12 +165,14 @@ def check_action(action: Any) -> int:
 
 def build_core(config: EnvConfig, num_envs: int, split: str, profile: str | None,
                data_root: str | Path | None, scenes: Sequence[SceneData] | None,
-               tables: EnvTables | None, acoustic_model: AcousticModel | None
+               tables: EnvTables | None, acoustic_model: AcousticModel | None,
+               build_missing: bool | None = None
                ) -> tuple[EnvTables, AcousticModel, EpisodeBatch]:
     """The tables (loaded or given, checked against ``config``), the acoustic model (default:
     nearest echo) and the episode batch behind a single or a vector environment."""
     if tables is None:
-        tables = build_env_tables(load_scenes(split, profile, data_root, scenes), config)
+        tables = build_env_tables(load_scenes(split, profile, data_root, scenes, build_missing),
+                                  config)
     tables.check_config(config)
     model: AcousticModel = (acoustic_model if acoustic_model is not None else
                             NearestEchoModel(tables.scenes[0].scene.spec_profile))
@@ -167,6 +188,9 @@ class ActiveAcousticSamplingEnv(gym.Env):
         split: the dataset split to draw scenes from (ignored when ``scenes`` is given).
         profile: the dataset profile (tiny, cpu, paper); scenes of another profile are refused.
         data_root: folder of built datasets (default ``$ACTIVERIR_DATA_ROOT`` or ``data``).
+        build_missing: build the split's missing or stale scenes on first use, with a progress
+            bar (default ``$ACTIVERIR_BUILD_MISSING``, on: 0 turns it off, and a missing
+            dataset is an error saying how to build it).
         scenes: the scenes themselves (beats loading ``split``).
         time_budget, sample_budget: T and N.
         reward: a :class:`RewardConfig` or a mapping of its fields (weights, scope, scale).
@@ -183,7 +207,8 @@ class ActiveAcousticSamplingEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
     def __init__(self, split: str = "train", profile: str | None = None, *,
-                 data_root: str | Path | None = None, scenes: Sequence[SceneData] | None = None,
+                 data_root: str | Path | None = None, build_missing: bool | None = None,
+                 scenes: Sequence[SceneData] | None = None,
                  time_budget: int | None = None, sample_budget: int | None = None,
                  reward: RewardConfig | Mapping[str, Any] | None = None,
                  image_size: int | None = None, map_size: int | None = None,
@@ -199,7 +224,8 @@ class ActiveAcousticSamplingEnv(gym.Env):
                                      pose_noise=pose_noise)
         self.split = split
         self.tables, self.acoustic_model, self.core = build_core(
-            self.config, 1, split, profile, data_root, scenes, tables, acoustic_model)
+            self.config, 1, split, profile, data_root, scenes, tables, acoustic_model,
+            build_missing)
         self.observation_space = observation_space(self.tables, self.config)
         self.action_space = spaces.Discrete(NUM_ACTIONS)
         self._row = np.zeros(1, np.int64)

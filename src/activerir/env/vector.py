@@ -46,7 +46,8 @@ class ActiveAcousticSamplingVectorEnv(VectorEnv):
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 8, split: str = "train", profile: str | None = None, *,
-                 data_root: str | Path | None = None, scenes: Sequence[SceneData] | None = None,
+                 data_root: str | Path | None = None, build_missing: bool | None = None,
+                 scenes: Sequence[SceneData] | None = None,
                  time_budget: int | None = None, sample_budget: int | None = None,
                  reward: RewardConfig | Mapping[str, Any] | None = None,
                  image_size: int | None = None, map_size: int | None = None,
@@ -63,7 +64,8 @@ class ActiveAcousticSamplingVectorEnv(VectorEnv):
                                      image_size=image_size, map_size=map_size,
                                      pose_noise=pose_noise)
         self.tables, self.acoustic_model, self.core = build_core(
-            self.config, num_envs, split, profile, data_root, scenes, tables, acoustic_model)
+            self.config, num_envs, split, profile, data_root, scenes, tables, acoustic_model,
+            build_missing)
         self.num_envs = num_envs
         self.single_observation_space = observation_space(self.tables, self.config)
         self.observation_space = batch_space(self.single_observation_space, num_envs)

@@ -166,14 +166,14 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     cfg_env, ppo = a.env_config(), a.ppo()
     torch.manual_seed(a.seed * 1000 + info.rank)
 
-    train_scenes = load_scenes("train", a.profile, a.root, None)
+    train_scenes = load_scenes("train", a.profile, a.root, None, build_missing=False)
     model = acoustic_model_from_spec(a.model, train_scenes[0].spec_profile)
     env = ActiveAcousticSamplingVectorEnv(
         a.num_envs, config=cfg_env, acoustic_model=model,
         tables=build_env_tables(train_scenes, cfg_env))
     val_env = None
     if info.is_main and a.val_episodes > 0:
-        val_scenes = load_scenes(a.val_split, a.profile, a.root, None)
+        val_scenes = load_scenes(a.val_split, a.profile, a.root, None, build_missing=False)
         val_env = ActiveAcousticSamplingVectorEnv(
             a.val_episodes, config=cfg_env, acoustic_model=model,
             tables=build_env_tables(val_scenes, cfg_env))
