@@ -107,3 +107,36 @@ def write_label_map(path: str | Path, label_map: dict[str, str] | None = None) -
     path = Path(path)
     path.write_text(json.dumps(label_map or FLAT_LABEL_MAP))
     return path
+
+
+def main() -> None:
+    """``python tests/flat_mesh.py [OUT_DIR]``: the flat's default and fitted navigation grids,
+    what each drops and what each costs (the fit's time as a ratio to one default build,
+    measured in the same run, median of 5); one JSON line."""
+    import os
+    import sys
+    import tempfile
+    import time
+
+    from activerir.scenes.navgrid import build_navgrid, fit_navgrid, navgrid_report
+    from activerir.scenes.scene import Scene
+
+    folder = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(tempfile.mkdtemp())
+    scene = Scene.from_mesh(build_flat_glb(folder / "flat.glb"), FLAT_LABEL_MAP)
+    out: dict[str, object] = {"load_average_start": os.getloadavg()}
+    times: dict[str, list[float]] = {"build_s": [], "fit_s": []}
+    for _ in range(5):
+        for key, fn in (("build_s", build_navgrid), ("fit_s", fit_navgrid)):
+            t0 = time.perf_counter()
+            grid = fn(scene)
+            times[key].append(time.perf_counter() - t0)
+            out[key[:-2]] = navgrid_report(grid)
+    med = {k: float(np.median(v)) for k, v in times.items()}
+    out |= {k: round(v, 3) for k, v in med.items()}
+    out["fit_over_build"] = round(med["fit_s"] / med["build_s"], 1)
+    out["load_average_end"] = os.getloadavg()
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()

@@ -34,6 +34,8 @@ from activerir.scenes.scene import Scene
 HEADING_STEPS = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]], dtype=np.int64)
 #: side of the cells on which the free floor a grid leaves out is measured (m)
 DROPPED_CELL = 0.1
+#: lattice shifts fit_navgrid builds in full after scoring them all on a raster
+FIT_CANDIDATES = 3
 #: free floor farther than this many spacings (along x or y) from every kept node is unreached
 REACH = 0.75
 
@@ -232,10 +234,16 @@ class _FreeSpace:
         return np.linspace(0.0, 1.0, max(3, int(np.ceil(s / (0.5 * res))) + 1))
 
 
-def build_navgrid(scene: Scene, config: NavConfig = NavConfig(), *,
-                  _space: _FreeSpace | None = None) -> NavGrid:
+def build_navgrid(scene: Scene, config: NavConfig = NavConfig()) -> NavGrid:
     """The navigation grid of ``scene`` at ``config.offset`` (see the module docstring)."""
-    space = _space or _FreeSpace.of(scene, config)
+    space = _FreeSpace.of(scene, config)
+    grid, discarded = _build(scene, config, space)
+    return replace(grid, dropped=_dropped(space, grid.nodes, discarded))
+
+
+def _build(scene: Scene, config: NavConfig, space: _FreeSpace
+           ) -> tuple[NavGrid, tuple[np.ndarray, ...]]:
+    """The grid at ``config.offset`` and the node xy of each component it discards."""
     lo, hi = scene.bounds[0, :2], scene.bounds[1, :2]
     s, off = config.spacing, _offset_xy(config)
     i0 = np.floor(lo / s - off).astype(int) - 1
@@ -283,9 +291,8 @@ def build_navgrid(scene: Scene, config: NavConfig = NavConfig(), *,
     remap[keep] = np.arange(keep.sum())
     nbr = nbr[keep]
     nbr = np.where(nbr >= 0, remap[np.maximum(nbr, 0)], -1)
-    dropped = _dropped(space, xy[keep], tuple(xy[comp == c] for c in others))
-    return NavGrid(config=config, nodes=xy[keep], ij=ij[keep], neighbors=nbr, floor_z=fz[keep],
-                   dropped=dropped)
+    grid = NavGrid(config=config, nodes=xy[keep], ij=ij[keep], neighbors=nbr, floor_z=fz[keep])
+    return grid, tuple(xy[comp == c] for c in others)
 
 
 def _dropped(space: _FreeSpace, kept: np.ndarray, components: tuple[np.ndarray, ...]
@@ -317,8 +324,10 @@ def fit_navgrid(scene: Scene, config: NavConfig = NavConfig(), step: float = 0.0
 
     Every shift of the lattice by a multiple of about ``step`` in x and in y is scored on one
     precomputed ``step/2`` raster of the same node and move tests :func:`build_navgrid` makes;
-    ties go to the shift nearest ``config.offset``, so a scene the default lattice fits keeps
-    it. The grid is then built at that shift (``grid.fit`` says which and what it gained).
+    the best ``FIT_CANDIDATES`` shifts and ``config.offset`` are then built in full and the one
+    with the most nodes kept (never fewer than at ``config.offset``); ties go to the shift
+    nearest ``config.offset``, so a scene the default lattice fits keeps it. ``grid.fit`` says
+    which shift and what it gained.
     """
     space = _FreeSpace.of(scene, config)
     s = config.spacing
@@ -355,25 +364,27 @@ def fit_navgrid(scene: Scene, config: NavConfig = NavConfig(), step: float = 0.0
     base = np.round(_offset_xy(config) * n).astype(int) % n
     x0 = int(np.round(xs[0] / (2 * h)))  # raster index 0 is lattice position x0 (mod n)
     y0 = int(np.round(ys[0] / (2 * h)))
-    best: tuple[int, float, int, int] | None = None
-    counts = {}
-    for a in range(n):
-        for b in range(n):
-            ia, ib = (a - x0) % n, (b - y0) % n
-            size = _largest_component(node[ia::n, ib::n], mx[ia::n, ib::n], my[ia::n, ib::n])
-            counts[a, b] = size
-            da, db = min(abs(a - base[0]), n - abs(a - base[0])), \
-                min(abs(b - base[1]), n - abs(b - base[1]))
-            key = (-size, float(np.hypot(da, db)), a, b)
-            if best is None or key < best:
-                best = key
-    assert best is not None
-    a, b = best[2], best[3]
-    offset = (a / n, b / n)
-    grid = build_navgrid(scene, replace(config, offset=offset), _space=space)
-    fit = NavFit(offset=offset, nodes=counts[a, b], base_nodes=counts[int(base[0]), int(base[1])],
-                 tried=n * n)
-    return replace(grid, fit=fit)
+    base_ab = (int(base[0]), int(base[1]))
+
+    def near_base(a: int, b: int) -> float:
+        da, db = abs(a - base_ab[0]), abs(b - base_ab[1])
+        return float(np.hypot(min(da, n - da), min(db, n - db)))
+
+    scored = sorted((-_largest_component(node[ia::n, ib::n], mx[ia::n, ib::n],
+                                         my[ia::n, ib::n]), near_base(a, b), a, b)
+                    for a in range(n) for b in range(n)
+                    for ia, ib in [((a - x0) % n, (b - y0) % n)])
+    # the raster's count can differ from the builder's by a node where a point falls on a
+    # fine cell's edge: build the best few shifts and the configured one, keep the best built
+    cands = [(a, b) for _, _, a, b in scored[:FIT_CANDIDATES]]
+    cands += [base_ab] if base_ab not in cands else []
+    built = {ab: _build(scene, replace(config, offset=(ab[0] / n, ab[1] / n)), space)
+             for ab in cands}
+    a, b = min(cands, key=lambda ab: (-built[ab][0].num_nodes, near_base(*ab), ab))
+    grid, discarded = built[a, b]
+    fit = NavFit(offset=grid.config.offset, nodes=grid.num_nodes,  # type: ignore[arg-type]
+                 base_nodes=built[base_ab][0].num_nodes, tried=n * n)
+    return replace(grid, dropped=_dropped(space, grid.nodes, discarded), fit=fit)
 
 
 def _largest_component(node: np.ndarray, mx: np.ndarray, my: np.ndarray) -> int:
