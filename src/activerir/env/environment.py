@@ -29,6 +29,7 @@ without a model or before the first sample); ``reward_components`` (unweighted, 
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import fields, replace
 from pathlib import Path
@@ -101,8 +102,6 @@ def load_scenes(split: str, profile: str | None, data_root: str | Path | None,
     ``build_missing`` (default ``$ACTIVERIR_BUILD_MISSING``, on) is off. ValueError if a
     scene's dataset profile is not ``profile``."""
     if scenes is None:
-        import sys
-
         from activerir.data.build import ensure_split
 
         prof: str | None = profile or os.environ.get(PROFILE_VAR, "cpu")
