@@ -88,7 +88,7 @@ def build_scene(spec: SceneSpec, profile: DataProfile, out_path: Path, threads: 
     from activerir.acoustics.clean import clean_magnitudes
     from activerir.acoustics.engine import AcousticSimulator
     from activerir.scenes.generator import generate_scene
-    from activerir.scenes.navgrid import NavConfig, build_navgrid
+    from activerir.scenes.navgrid import NavConfig, build_navgrid, navgrid_report
     from activerir.vision.camera import CameraConfig, RGBDCamera
 
     t0 = time.perf_counter()
@@ -129,7 +129,8 @@ def build_scene(spec: SceneSpec, profile: DataProfile, out_path: Path, threads: 
         "scene_id": spec.name, "dataset_profile": profile.name,
         "spec_profile": profile.spec_profile, "scene_digest": scene.digest(),
         "scene_kind": scene.kind, "scene_seed": scene.seed, "floor_area": scene.floor_area,
-        "num_nodes": grid.num_nodes, "noise_floor_stft_l1": noise_floor,
+        "num_nodes": grid.num_nodes, "navgrid": navgrid_report(grid),
+        "noise_floor_stft_l1": noise_floor,
         "clean_renders": clean.renders, "clean_residual_stft_l1": float(clean.residual().mean()),
         "ray_efficiency": float(getattr(sim, "ray_efficiency", float("nan"))),
         "timings": {"scene_s": t_scene - t0, "vision_s": t_vision - t_scene,
@@ -205,6 +206,33 @@ def build_split(config: BuildConfig, log: Callable[[str], None] = print) -> list
     finally:
         bar.close()
     return paths
+
+
+def ensure_split(split: str, profile: str = "cpu", root: str | Path = "data",
+                 build_missing: bool = True, log: Callable[[str], None] = print,
+                 switch: str = "") -> list[SceneData]:
+    """Load a built split, first building its missing or stale scenes if ``build_missing``
+    (with a progress bar; files written atomically and hash-checked like every build, so an
+    interrupted first use resumes). Without ``build_missing`` the error of :func:`load_split`
+    says how to build it; ``switch`` names the caller's option that turns building on or off.
+    """
+    try:
+        return load_split(split, profile, root)
+    except (FileNotFoundError, StaleFileError) as exc:
+        if not build_missing:
+            if switch:
+                raise type(exc)(f"{exc} (building on first use is off: {switch})") from exc
+            raise
+        reason = str(exc).split("; run:")[0]
+    prof = get_data_profile(profile)
+    workers = max(1, os.cpu_count() or 1)
+    off = f" ({switch} turns this off)" if switch else ""
+    log(f"activerir: the {prof.name} {split} split under {Path(root).resolve()} is not built "
+        f"({reason}); building its missing scenes now with {workers} worker(s), a one-off that "
+        f"resumes if interrupted{off}")
+    build_split(BuildConfig(split=split, profile=prof.name, root=str(root), workers=workers,
+                            threads=1), log=log)
+    return load_split(split, profile, root)
 
 
 def load_split(split: str, profile: str = "cpu", root: str | Path = "data",
