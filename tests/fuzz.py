@@ -142,8 +142,6 @@ def _quiet():
 KNOWN_FAILURES: dict[tuple[str, str], str] = {
     ("train-policy", "threads"): "a --threads below 1 reaches torch.set_num_threads "
                                  "(RuntimeError) in training/policy.py",
-    ("test-signal", "seconds"): "--seconds=1e400 (inf) reaches int(round(inf)) in "
-                                "acoustics/audio.py dry_test_signal (OverflowError)",
 }
 
 

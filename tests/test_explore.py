@@ -323,3 +323,14 @@ def test_dry_test_signal_is_deterministic_broadband_and_unclipped(dry: Path) -> 
     bands = [spec[(f >= lo) & (f < hi)].sum() for lo, hi in ((100, 500), (500, 2000),
                                                              (2000, 7000))]
     assert min(bands) > 1e-3 * max(bands)  # the sweep covers low, mid and high bands
+
+
+def test_regression_test_signal_of_infinite_length_is_refused(tmp_path: Path) -> None:
+    """``test-signal --seconds=1e400`` (inf) reached ``int(round(inf))`` in the signal maker and
+    ended in an OverflowError traceback (found by the CLI fuzzer); lengths are now bounded."""
+    for bad in ("1e400", "nan", "1", "601"):
+        out = tmp_path / f"dry-{bad}.wav"
+        with pytest.raises(SystemExit) as exc:
+            run(["test-signal", f"--seconds={bad}", "--out", out])
+        # a message (SystemExit(str): exit status 1), never a traceback
+        assert "1.5 to 600 s" in str(exc.value.code) and not out.exists()

@@ -132,8 +132,8 @@ def cmd_test_signal(a: TestSignalArgs) -> int:
     from activerir.acoustics.audio import dry_test_signal, write_wav
 
     with _errors("test-signal"):
-        if not a.seconds >= 1.5:
-            raise ValueError(f"--seconds {a.seconds}: the test signal needs at least 1.5 s")
+        if not 1.5 <= a.seconds <= 600.0:
+            raise ValueError(f"--seconds {a.seconds}: the test signal takes 1.5 to 600 s")
         path = write_wav(a.out, dry_test_signal(seconds=a.seconds))
     print(f"wrote {path}")
     return 0
