@@ -3,6 +3,8 @@ materials, windows, the navigation grid it promises, and bad input."""
 
 from __future__ import annotations
 
+import hashlib
+import json
 from collections import Counter
 
 import numpy as np
@@ -54,6 +56,39 @@ def test_same_seed_same_scene_grid_and_images_other_seed_differs() -> None:
     c = generate_scene(12, kind="office", area=(60.0, 90.0))
     assert c.digest() == generate_scene(12, kind="office", area=(60.0, 90.0)).digest()
     assert c.digest() != a.digest()
+
+
+#: (seed, arguments) -> fingerprint of every array, name, room, box and metadata field, taken
+#: from the generator before it was split into layout, walls, furnishing and room_acoustics
+#: (issue 13). The built dataset's scene hash holds only GENERATOR_VERSION, so a change here
+#: without a version bump would silently disagree with the scenes already built.
+PINNED = [
+    (0, {}, "778000fa7ba2c0ee"), (1, {}, "246debf8a570c7eb"), (2, {}, "b2f070f988c50805"),
+    (5, {}, "3ff6ccf9618d20c5"), (7, {"kind": "apartment"}, "bb82ee72a33dd80d"),
+    (8, {"kind": "house"}, "0924fa523bf5f839"), (9, {"kind": "office"}, "c9c01a85472490a5"),
+    (12, {"kind": "office", "area": (60.0, 90.0)}, "cb8dc25817bd6cbd"),
+    (3, {"kind": "house", "room_acoustics": False}, "69bc233d39abc6ef"),
+    (21, {"kind": "apartment", "area": (20.0, 30.0)}, "6954c03f39d63c5d"),
+    (33, {"kind": "house", "area": (250.0, 300.0)}, "fadea68ee2dd6473"),
+]
+
+
+def _fingerprint(s) -> str:
+    """Everything a scene holds, bit for bit (``Scene.digest`` rounds vertices and skips meta)."""
+    h = hashlib.sha256()
+    for a in (s.vertices, s.faces, s.face_label, s.face_material):
+        h.update(str(a.dtype).encode())
+        h.update(np.ascontiguousarray(a).tobytes())
+    h.update(repr((s.name, s.kind, s.seed, s.ceiling_height, s.materials, s.rooms,
+                   s.furniture)).encode())
+    h.update(json.dumps(s.meta, sort_keys=True).encode())
+    return h.hexdigest()[:16]
+
+
+@pytest.mark.parametrize(("seed", "kwargs", "expected"), PINNED)
+def test_generator_output_is_pinned_bit_for_bit(seed: int, kwargs: dict, expected: str) -> None:
+    """Refactoring the generator must not change a scene; change GENERATOR_VERSION if it must."""
+    assert _fingerprint(generate_scene(seed, **kwargs)) == expected
 
 
 # ---------------------------------------------------------------------------- layout ranges
