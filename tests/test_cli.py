@@ -24,7 +24,7 @@ SCENE = "tiny-train-000-apartment"
 def clear_pair() -> tuple[np.ndarray, np.ndarray]:
     """Two navigation nodes about 3 m apart that see each other at ear height (near enough
     that the direct sound stands out of the reflections)."""
-    scene = resolve_scene(SCENE, profile="tiny")
+    scene = resolve_scene(SCENE, tiny=True)
     nodes = build_navgrid(scene).nodes
     pairs = sorted(itertools.combinations(range(len(nodes)), 2),
                    key=lambda ab: abs(np.linalg.norm(nodes[ab[0]] - nodes[ab[1]]) - 3.0))
@@ -98,7 +98,7 @@ def test_bad_rir_input_is_a_clear_error(tmp_path: Path, args: list[str], match: 
 
 
 def test_pose_off_the_floor_or_in_furniture_is_refused(tmp_path: Path) -> None:
-    scene = resolve_scene(SCENE, profile="tiny")
+    scene = resolve_scene(SCENE, tiny=True)
     box = max(scene.furniture, key=lambda b: (b.hi[0] - b.lo[0]) * (b.hi[1] - b.lo[1])
               if b.hi[2] > 0.4 else 0.0)
     inside = (0.5 * (box.lo[0] + box.hi[0]), 0.5 * (box.lo[1] + box.hi[1]))

@@ -110,7 +110,7 @@ def test_unbuilt_scene_is_explored_from_its_mesh(tiny_root: Path, tmp_path: Path
     its views and echoes rendered on the spot; its context has no evaluation error."""
     from activerir.scenes.resolve import resolve_scene
 
-    mesh = resolve_scene(SCENE, profile="tiny").export_mesh(tmp_path / "flat.obj")
+    mesh = resolve_scene(SCENE, tiny=True).export_mesh(tmp_path / "flat.obj")
     out = tmp_path / "mesh.acx"
     assert run(["explore", "--scene", mesh, "--agent", "frontier", "--root", tiny_root,
                 "--time-budget", 16, "--sample-budget", 3, "--out", out]) == 0

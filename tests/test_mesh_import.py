@@ -116,7 +116,7 @@ def test_bad_label_map_files_are_named(tmp_path: Path, content: str, match: str)
 def test_label_map_for_a_non_mesh_or_unmatched_category_is_an_error(
         flat_files: tuple[Path, Path], tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="applies to mesh files"):
-        resolve_scene("tiny-train-000-apartment", "tiny", label_map=flat_files[1])
+        resolve_scene("tiny-train-000-apartment", tiny=True, label_map=flat_files[1])
     partial = write_label_map(tmp_path / "partial.json", {"wall": "wall.plaster"})
     with pytest.raises(KeyError, match=r"\['Bed_double', 'Closet', 'Cabinet_tall', 'Ceiling'"):
         resolve_scene(str(flat_files[0]), label_map=partial)
@@ -178,7 +178,7 @@ def test_no_navigation_node_of_generated_scenes_is_inside_a_solid(tiny_data) -> 
                for s in split_specs("train", tiny=False)[:3]]
     grids = [(s, build_navgrid(s).nodes) for s in scenes]
     for data in tiny_data["train"][:6] + tiny_data["test"][:3]:
-        grids.append((resolve_scene(data.scene_id, profile="tiny"), data.nodes))
+        grids.append((resolve_scene(data.scene_id, tiny=True), data.nodes))
     kinds = {s.kind for s, _ in grids}
     assert {"apartment", "house", "office", "shoebox"} <= kinds
     total = 0

@@ -99,11 +99,13 @@ def _user_errors(command: str) -> Iterator[None]:
 
 
 def cmd_show_scene(a: ShowSceneArgs) -> int:
+    from activerir.data.profiles import get_data_profile
     from activerir.scenes.resolve import resolve_scene
     from activerir.vision.show import show_scene
 
     with _user_errors("show-scene"):
-        scene = resolve_scene(a.scene, profile=a.profile, label_map=a.label_map)
+        tiny = get_data_profile(a.profile).tiny_scenes
+        scene = resolve_scene(a.scene, tiny=tiny, label_map=a.label_map)
         path = show_scene(scene, a.out, views=a.views)
     print(f"wrote {path}")
     return 0
@@ -111,15 +113,17 @@ def cmd_show_scene(a: ShowSceneArgs) -> int:
 
 def cmd_rir(a: RirArgs) -> int:
     from activerir.acoustics.render import render_rir_wav
+    from activerir.data.profiles import get_data_profile
     from activerir.scenes.resolve import resolve_scene
 
     if len(a.source) != 2 or len(a.receiver) != 3:
         raise SystemExit(f"activerir rir: error: need --source X,Y and --receiver X,Y,THETA_DEG, "
                          f"got --source {a.source} --receiver {a.receiver}")
     with _user_errors("rir"):
-        scene = resolve_scene(a.scene, profile=a.profile, label_map=a.label_map)
-        path = render_rir_wav(scene, a.source, a.receiver, a.out, profile=a.profile,
-                              rays=a.rays, seconds=a.seconds)
+        prof = get_data_profile(a.profile)
+        scene = resolve_scene(a.scene, tiny=prof.tiny_scenes, label_map=a.label_map)
+        path = render_rir_wav(scene, a.source, a.receiver, a.out,
+                              rays=a.rays or prof.indirect_rays, seconds=a.seconds)
     print(f"wrote {path}")
     return 0
 

@@ -17,6 +17,7 @@ import numpy as np
 def run_demo(out: str | Path, root: str | Path) -> dict[str, object]:
     from activerir.acoustics.render import render_rir_wav
     from activerir.data.build import BuildConfig, build_split, load_split
+    from activerir.data.profiles import get_data_profile
     from activerir.io import write_json_atomic
     from activerir.scenes.resolve import resolve_scene
     from activerir.vision.show import show_scene
@@ -27,14 +28,15 @@ def run_demo(out: str | Path, root: str | Path) -> dict[str, object]:
         build_split(BuildConfig(split=split, profile="tiny", root=str(root)))
     test = load_split("test", "tiny", root)
     scene_data = test[0]
-    scene = resolve_scene(scene_data.scene_id, profile="tiny")
+    scene = resolve_scene(scene_data.scene_id, tiny=True)
     summary: dict[str, object] = {"scene": scene.name, "floor_area_m2": round(scene.floor_area, 1)}
     summary["scene_png"] = str(show_scene(scene, out / "scene.png"))
     nodes = scene_data.nodes
     far = np.argmax(np.linalg.norm(nodes - nodes[0], axis=1))
     src, rcv = nodes[0], nodes[far]
     summary["rir_wav"] = str(render_rir_wav(scene, tuple(src), (rcv[0], rcv[1], 90.0),
-                                            out / "rir.wav", profile="tiny"))
+                                            out / "rir.wav",
+                                            rays=get_data_profile("tiny").indirect_rays))
     summary["source"], summary["receiver"] = src.tolist(), [*rcv.tolist(), 90.0]
     summary["product"] = _product(root, out, src, rcv)
     summary["renderers"] = _renderers(test, out)

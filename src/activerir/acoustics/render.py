@@ -37,14 +37,13 @@ def check_navigable_point(scene: Scene, xy: np.ndarray, what: str,
 
 
 def render_rir_wav(scene: Scene, source: tuple[float, ...], receiver: tuple[float, ...],
-                   out: str | Path, profile: str = "cpu", rays: int | None = None,
-                   seconds: float = 1.0) -> Path:
-    """Render the RIR from ``source`` (x, y) to ``receiver`` (x, y, theta in degrees)."""
+                   out: str | Path, rays: int, seconds: float = 1.0) -> Path:
+    """Render the RIR from ``source`` (x, y) to ``receiver`` (x, y, theta in degrees) with
+    ``rays`` indirect rays (a dataset profile's ``indirect_rays``, read off it by the caller)."""
     from scipy.io import wavfile
 
     from activerir.acoustics.engine import AcousticSimulator, EngineConfig
     from activerir.acoustics.spectrogram import SAMPLE_RATE
-    from activerir.data.profiles import get_data_profile
 
     src = np.asarray(source, dtype=np.float64)
     rcv = np.asarray(receiver, dtype=np.float64)
@@ -56,8 +55,7 @@ def render_rir_wav(scene: Scene, source: tuple[float, ...], receiver: tuple[floa
                          f"angle in degrees")
     if not (np.isfinite(seconds) and seconds > 0):
         raise ValueError(f"seconds must be a positive duration, got {seconds}")
-    prof = get_data_profile(profile)
-    cfg = EngineConfig(indirect_rays=rays or prof.indirect_rays,
+    cfg = EngineConfig(indirect_rays=rays,
                        length=int(round(seconds * SAMPLE_RATE)))
     check_navigable_point(scene, src, "source", cfg.ear_height)
     check_navigable_point(scene, rcv[:2], "receiver", cfg.ear_height)

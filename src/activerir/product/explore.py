@@ -114,6 +114,7 @@ def explore(cfg: ExploreConfig, out: str | Path, picture: bool = True,
     picture beside it, ``<out>.png``); returns the context and the episode's record."""
     from activerir.agents import expand_agents
     from activerir.agents.rollout import agent_label, run_episode, save_picture
+    from activerir.data.profiles import get_data_profile
     from activerir.env.config import EnvConfig, RewardConfig
     from activerir.env.environment import ActiveAcousticSamplingEnv
     from activerir.models.acoustic import FSRIRModel, scene_bounds
@@ -124,7 +125,7 @@ def explore(cfg: ExploreConfig, out: str | Path, picture: bool = True,
     if len(agent) != 1:
         raise ValueError(f"--agent {cfg.agent!r}: explore runs one agent, got {agent}")
     ref, _ = scene_source(cfg.scene)
-    scene = resolve_scene(ref, profile=cfg.profile)
+    scene = resolve_scene(ref, tiny=get_data_profile(cfg.profile).tiny_scenes)
     data = None if Path(cfg.scene).suffix else find_built(cfg.scene, cfg.profile, cfg.root)
     if data is not None and data.meta.get("scene_digest") != scene.digest():
         data = None  # the dataset was built from another version of the scene

@@ -103,10 +103,12 @@ class RoomAcoustics:
         """The scene the context came from, resolved from its reference and checked against
         its digest (a scene file changed since the exploration is a ValueError)."""
         if self._scene is None:
+            from activerir.data.profiles import get_data_profile
             from activerir.scenes.resolve import resolve_scene
 
             ref = self.meta["scene"]
-            scene = resolve_scene(ref["ref"], profile=self.meta["dataset_profile"])
+            tiny = get_data_profile(self.meta["dataset_profile"]).tiny_scenes
+            scene = resolve_scene(ref["ref"], tiny=tiny)
             if scene.digest() != ref["digest"]:
                 raise ValueError(f"scene {ref['ref']} has digest {scene.digest()} but the "
                                  f"context was explored in {ref['digest']}: the scene changed; "

@@ -52,12 +52,14 @@ def load_label_map(path: str | Path) -> dict[str, str]:
     return data
 
 
-def resolve_scene(ref: str, profile: str = "cpu", label_map: str | Path | None = None) -> Scene:
+def resolve_scene(ref: str, *, tiny: bool = False, label_map: str | Path | None = None
+                  ) -> Scene:
     """A Scene from a name (``train-0003``), a saved ``.npz`` scene, or a mesh file.
 
     Args:
         ref: what the user typed.
-        profile: the dataset profile whose scene names are meant.
+        tiny: names mean the tiny profile's scenes (``DataProfile.tiny_scenes``; the caller
+            reads it off the profile, so this stage does not import the data stage).
         label_map: a label map file (see :func:`load_label_map`) for a mesh whose categories
             are neither ``label.material`` names nor Matterport3D categories.
 
@@ -76,16 +78,15 @@ def resolve_scene(ref: str, profile: str = "cpu", label_map: str | Path | None =
     if is_mesh:
         mapping = load_label_map(label_map) if label_map is not None else None
         return Scene.from_mesh(path, mapping)
-    from activerir.data.profiles import get_data_profile
     from activerir.scenes.generator import generate_scene
     from activerir.scenes.splits import split_specs
 
-    tiny = get_data_profile(profile).tiny_scenes
     for split in ("train", "val", "test"):
         for spec in split_specs(split, tiny=tiny):
             if spec.name == ref:
                 return generate_scene(spec.seed, kind=spec.kind, area=spec.area, name=spec.name)
     names = known_scene_names(tiny)
-    raise KeyError(f"unknown scene {ref!r} (profile {profile}); known: {names[0]} .. "
+    which = "tiny" if tiny else "full-size"
+    raise KeyError(f"unknown scene {ref!r} ({which} scenes); known: {names[0]} .. "
                    f"{names[-1]} ({', '.join(names[:6])}, ...), or a path to a .npz scene or "
                    f"a mesh ({', '.join(MESH_SUFFIXES)})")
