@@ -89,6 +89,19 @@ def test_turning_180_degrees_swaps_the_ears(room: AcousticSimulator) -> None:
     assert interaural_lag_ms(turned_w) < -0.3
 
 
+def test_headings_90_and_270_degrees_put_the_source_on_the_right_then_left(
+        room: AcousticSimulator) -> None:
+    """Issue 13: a flipped heading sign in ``heading_quaternions`` (theta -> -theta) passed
+    the binaural tests, which tried only headings 0 and pi, where the flip changes nothing.
+    A source at +x is on the right of a listener facing +y (90 degrees) and on the left of one
+    facing -y (270 degrees)."""
+    up = render_one(room, (6.0, 3.0), (4.0, 3.0, np.pi / 2))
+    down = render_one(room, (6.0, 3.0), (4.0, 3.0, 3 * np.pi / 2))
+    e_up, e_down = direct_energy_db(up), direct_energy_db(down)
+    assert e_up[1] - e_up[0] > 4.0 and -0.9 < interaural_lag_ms(up) < -0.3
+    assert e_down[0] - e_down[1] > 4.0 and 0.3 < interaural_lag_ms(down) < 0.9
+
+
 def test_heading_quaternions_map_the_listener_frame() -> None:
     theta = np.array([0.0, np.pi / 2, 2.0, -3.0])
     q = heading_quaternions(theta)

@@ -43,6 +43,48 @@ def test_resume_continues_from_the_last_step(run):
     assert load_checkpoint(out / "last.pt").step == 6
 
 
+def test_resume_reaches_the_parameters_of_an_uninterrupted_run(run, tmp_path):
+    """Issue 13: a resume that re-created the model and optimizer (or left the sampler's
+    stream at its seed) still continued from the saved step with a plausible history, which
+    was all the test above checked. Six steps in one go and three plus three resumed must
+    end on the same weights, optimizer moments and sampler stream."""
+    args, _, _ = run
+    whole = replace(args, out=str(tmp_path / "whole"), steps=6)
+    cut = replace(args, out=str(tmp_path / "cut"), steps=3)
+    train_renderer(whole)
+    train_renderer(cut)
+    train_renderer(replace(cut, steps=6, resume=True))
+    a, b = (load_checkpoint(tmp_path / d / "last.pt") for d in ("whole", "cut"))
+    assert a.step == b.step == 6
+    wa, wb = a.model.state_dict(), b.model.state_dict()
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+    moments = list(zip(a.optimizer_state["state"].values(), b.optimizer_state["state"].values(),
+                       strict=True))
+    assert moments and all(torch.equal(s["exp_avg"], t["exp_avg"]) and
+                           torch.equal(s["exp_avg_sq"], t["exp_avg_sq"]) for s, t in moments)
+    assert str(a.extra["sampler"]) == str(b.extra["sampler"])
+
+
+def test_sampler_state_round_trips_the_batch_stream(tiny_data):
+    """``ContextSampler.state`` / ``load_state``: a sampler loaded with another's state draws
+    the batches that one draws next, and a fresh one does not."""
+    from activerir.training.sampler import ContextSampler
+
+    def make() -> ContextSampler:
+        return ContextSampler(tiny_data["train"], max_context=5, queries=8, seed=11)
+
+    first = make()
+    first.sample(3)
+    state = first.state()
+    want = [first.sample(2) for _ in range(2)]
+    other, fresh = make(), make()
+    other.load_state(state)
+    got = [other.sample(2) for _ in range(2)]
+    for w, g in zip(want, got, strict=True):
+        assert w.keys() == g.keys() and all(torch.equal(w[k], g[k]) for k in w)
+    assert not torch.equal(fresh.sample(2)["q_src"], want[0]["q_src"])
+
+
 def test_init_from_starts_a_new_run_from_another_runs_weights(run, tmp_path):
     args, out, _ = run
     warm = replace(args, out=str(tmp_path / "warm"), steps=2, init_from=str(out / "best.pt"))
