@@ -25,10 +25,16 @@ def test_curves_change_only_when_a_sample_is_taken(tiny_root) -> None:
         curve = np.asarray(ep["curve"])
         assert len(curve) == 13 and curve[-1] == pytest.approx(ep["final_error"])
         # uniform samples at steps 0, 4, 8 (every T / N = 4): known after steps 1, 5, 9
+        # exactly there (issue 13: a flat curve, the final error at every step, passed a
+        # subset check): each new sample moves the nearest-echo prediction
         changes = np.flatnonzero(np.diff(curve) != 0) + 1
-        assert set(changes) <= {1, 5, 9} and ep["samples"] == 3
+        assert changes.tolist() == [1, 5, 9] and ep["samples"] == 3
+        assert curve[0] != curve[-1]
     greedy = rep["agents"]["greedy"]["episodes"]
-    assert all(np.all(np.diff(e["curve"])[3:] == 0) for e in greedy)  # done after 3 steps
+    for e in greedy:  # greedy samples on its first three steps and is then done (a sample
+        # can leave the nearest echo of every query unchanged, so not each of them shows)
+        changes = np.flatnonzero(np.diff(e["curve"]) != 0) + 1
+        assert changes[0] == 1 and set(changes) <= {1, 2, 3} and e["samples"] == 3
     again = evaluate_agents(_args(tiny_root), progress=False)
     assert again["agents"]["uniform"]["episodes"] == uniform["episodes"]  # seeded
 
