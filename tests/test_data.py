@@ -8,8 +8,10 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from activerir.acoustics.spectrogram import stft_mag
 from activerir.data.build import BuildConfig, build_split, is_current, load_split, split_dir
 from activerir.data.profiles import get_data_profile
+from activerir.evaluation.renderer_eval import noise_floor
 from activerir.io import StaleFileError
 from activerir.scenes.splits import split_specs
 
@@ -29,9 +31,15 @@ def test_tiny_dataset_content(tiny_data):
             for xy in np.concatenate([d.eval_src, d.eval_rcv[:, :2], d.pool_src]):
                 d.node_at(xy)
             assert np.allclose(np.mod(d.eval_rcv[:, 2], np.pi / 2), 0)
-            # the second render differs (Monte-Carlo) but only a little
+            # the second render differs (Monte-Carlo) but only a little. The old bound, about
+            # 0.5, held for any value (issue 13). The tiny scenes' floors measure 0.011-0.022
+            # (100 rays; 0.007-0.011 in an earlier build), 0.59-0.61 of the render's mean
+            # magnitude; a second render of other queries (a build bug) gives 0.90-0.99 of it
             nf = d.meta["noise_floor_stft_l1"]
-            assert 0 < nf < 0.5 * float(np.abs(d.eval_wave.astype(np.float32)).mean() + 1)
+            assert 0.005 < nf < 0.04
+            assert nf == pytest.approx(noise_floor(d), rel=1e-5)  # the stored renders' floor
+            mag = stft_mag(d.eval_wave.astype(np.float32), d.spec_profile).mean().item()
+            assert 0.5 < nf / mag < 0.7
             # neighbours are symmetric: ahead at k, back at k + 2
             a, k = np.nonzero(d.neighbors >= 0)
             assert (d.neighbors[d.neighbors[a, k], (k + 2) % 4] == a).all()
