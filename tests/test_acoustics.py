@@ -263,6 +263,17 @@ def test_output_length_is_exactly_the_configured_length() -> None:
     assert not w[0, :, -1000:].any()  # the engine stops well before 2.5 s in a soft room
 
 
+# ---------------------------------------------------------------------------- docs
+def test_engine_module_example_runs() -> None:
+    """The runnable example in ``activerir.acoustics.engine``'s docstring (issue 13)."""
+    import doctest
+
+    from activerir.acoustics import engine
+
+    result = doctest.testmod(engine, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 5 and result.failed == 0
+
+
 # ---------------------------------------------------------------------------- noise floor
 def test_noise_floor_is_below_the_difference_between_pairs_and_falls_with_rays() -> None:
     """The engine is Monte-Carlo: two renders of a pair differ (in a gypsum-walled room with

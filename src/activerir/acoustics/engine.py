@@ -11,6 +11,20 @@ the process's stdout/stderr so command-line JSON stays clean.
 Conventions: Z up, metres; a receiver pose is (x, y, theta), theta in radians, 0 facing +x,
 counter-clockwise positive; outputs are (N, 2, length) float32 with channel 0 the LEFT ear.
 The engine is Monte-Carlo: two renders of the same pair differ (see :func:`noise_floor`).
+
+Example: a 6 x 4 x 3 m room, a source 2 m to the left of a listener facing +x, 0.25 s
+(checked by ``tests/test_acoustics.py``):
+
+>>> import numpy as np
+>>> from activerir.acoustics.engine import AcousticSimulator, EngineConfig
+>>> from activerir.scenes.scene import shoebox
+>>> room = shoebox((6, 4, 3), floor="carpet", wall="brick")
+>>> with AcousticSimulator(room, EngineConfig(indirect_rays=50, length=4000)) as sim:
+...     rir = sim.render(np.array([[3.0, 3.0]]), np.array([[3.0, 1.0, 0.0]]))
+>>> rir.shape, rir.dtype
+((1, 2, 4000), dtype('float32'))
+>>> bool((rir[0, 0] ** 2).sum() > (rir[0, 1] ** 2).sum())  # the left ear hears more
+True
 """
 
 from __future__ import annotations

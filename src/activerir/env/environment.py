@@ -1,29 +1,8 @@
 """``activerir/ActiveAcousticSampling-v0``: the active acoustic sampling task as a Gymnasium env.
 
-An agent with an RGB-D camera and a binaural microphone + speaker moves on a scene's navigation
-graph for T steps and may sample the echo at its pose N times; the acoustic model built from
-those samples should predict the scene's RIRs well (Somayazulu et al., ActiveRIR, Sec. III).
-
-Observation (``Dict``): ``rgb`` (H, W, 3) uint8; ``depth`` (H, W, 1) float32 metres; ``map``
-(S, S, 4) uint8, the egocentric crop of the top-down map built only from the depth frames seen
-so far (channels occupied, explored, visited by the agent, sampled there; 255 where set, 0
-elsewhere), the agent at pixel (S/2, S/2) facing up (row 0); ``pose``
-(4,) x, y, sin, cos relative to the start pose (never scene coordinates); ``echo`` (2, F, T)
-float32 log-magnitude spectrogram of the echo sampled at the previous step, zeros otherwise
-(pre-emptive sampling); ``time_left`` and ``samples_left`` (1,) in [0, 1].
-
-Actions ``Discrete(6)``: ``2 * motion + sample`` (see :mod:`activerir.env.config`).
-
-``info`` after reset and every step: ``scene_id``; ``t``; ``node`` and ``heading`` (the true
-graph pose), ``true_pose`` (x, y, theta in scene coordinates: for analysis, not for policies);
-``context`` = {``poses`` (C, 3) true scene poses, ``observed_poses`` (C, 3) the pose readings
-at the samples, ``echo_index`` and ``view_index`` (C,) indices into the scene's
-``echo.reshape(-1, 2, L)`` and ``rgb.reshape(-1, H, W, 3)`` (both ``node * 4 + heading``),
-``step`` (C,) when each was taken}; ``explored_area`` (m^2); ``visit_count`` (this cell's) and
-``visit_counts`` (the scene's 1 m grid); ``collision``; ``sample_ignored`` (Sample asked with
-the budget spent); ``acoustic_error`` (the reward's L_t on its fixed training-pool queries, None
-without a model or before the first sample); ``reward_components`` (unweighted, see
-:class:`~activerir.env.config.RewardConfig`).
+:class:`ActiveAcousticSamplingEnv` runs one episode at a time on the episode-batch state
+machine of :mod:`activerir.env.core` (the vector environment runs several on the same one);
+its docstring describes the spaces, rewards, starts and ends in Gymnasium's sections.
 """
 
 from __future__ import annotations
@@ -163,7 +142,70 @@ def build_core(config: EnvConfig, num_envs: int, split: str, profile: str | None
 class ActiveAcousticSamplingEnv(gym.Env):
     """The active acoustic sampling task on one episode at a time.
 
-    Args:
+    ## Description
+    An agent with an RGB-D camera and a binaural microphone + speaker moves on a scene's
+    navigation graph (1 m lattice, headings k * 90 degrees) for T steps and may sample the
+    echo at its pose N times; the acoustic model built from those samples should predict the
+    scene's RIRs well (Somayazulu et al., ActiveRIR, Sec. III).
+
+    ## Action Space
+    ``Discrete(6)``: ``action = 2 * motion + sample`` (see :mod:`activerir.env.config`).
+
+    | action | motion | sample |
+    |--------|--------|--------|
+    | 0, 1 | MoveForward: the graph edge ahead, or stay (a collision) | Skip, Sample |
+    | 2, 3 | TurnLeft: heading + 90 degrees | Skip, Sample |
+    | 4, 5 | TurnRight: heading - 90 degrees | Skip, Sample |
+
+    A sample records the echo at the pose before the move.
+
+    ## Observation Space
+    A ``Dict`` (H the image size, S the map size, (2, F, T) the echo spectrogram's shape):
+
+    | key | shape | dtype | range | meaning |
+    |-----|-------|-------|-------|---------|
+    | rgb | (H, H, 3) | uint8 | 0..255 | the camera's colour image |
+    | depth | (H, H, 1) | float32 | 0..camera range (m) | the camera's depth image |
+    | map | (S, S, 4) | uint8 | 0 or 255 | egocentric top-down map (below) |
+    | pose | (4,) | float32 | +-1e3 m, +-1 | x, y, sin, cos relative to the start |
+    | echo | (2, F, T) | float32 | log(eps) - 1..30 | the echo sampled last step (below) |
+    | time_left | (1,) | float32 | 0..1 | steps left / T |
+    | samples_left | (1,) | float32 | 0..1 | samples left / N |
+
+    ``map`` is built only from the depth frames seen so far; its channels are occupied,
+    explored, visited by the agent and sampled there, the agent at pixel (S/2, S/2) facing
+    row 0. ``pose`` is never in scene coordinates. ``echo`` is the log-magnitude spectrogram
+    of the echo sampled at the previous step, zeros otherwise (pre-emptive sampling).
+
+    ## Rewards
+    ``r = lA * rA + lV * rV + lN * rN``, plus ``lF * rF`` on the last step
+    (:class:`~activerir.env.config.RewardConfig`): rA the drop of the acoustic model's STFT L1
+    on fixed queries when a sample is taken, rV the relative growth of the explored area, rN
+    ``1 / sqrt(visits)`` of the agent's 1 m cell, rF minus the final error.
+
+    ## Starting State
+    Drawn from ``self.np_random`` (seed it with ``reset(seed=...)``): a scene uniform over the
+    split, a graph node uniform over the scene, a heading uniform over the four. ``options``
+    may pin any of them: ``{"scene_id": ..., "node": ..., "heading": 0..3}``.
+
+    ## Episode End
+    Truncated after T = ``time_budget`` steps (``truncated=True``); never terminated (a spent
+    sample budget only turns Sample into Skip, reported as ``info["sample_ignored"]``).
+    ``step`` after the end, or before ``reset``, is a RuntimeError.
+
+    ## Info
+    After ``reset`` and every ``step``: ``scene_id``; ``t``; ``node`` and ``heading`` (the true
+    graph pose), ``true_pose`` (x, y, theta in scene coordinates: for analysis, not for
+    policies); ``context`` = {``poses`` (C, 3) true scene poses, ``observed_poses`` (C, 3) the
+    pose readings at the samples, ``echo_index`` and ``view_index`` (C,) indices into the
+    scene's ``echo.reshape(-1, 2, L)`` and ``rgb.reshape(-1, H, W, 3)`` (both
+    ``node * 4 + heading``), ``step`` (C,) when each was taken}; ``explored_area`` (m^2);
+    ``visit_count`` (this cell's) and ``visit_counts`` (the scene's 1 m grid); ``collision``;
+    ``sample_ignored`` (Sample asked with the budget spent); ``acoustic_error`` (the reward's
+    L_t on its fixed training-pool queries, None without a model or before the first sample);
+    ``reward_components`` (unweighted, see :class:`~activerir.env.config.RewardConfig`).
+
+    ## Arguments
         split: the dataset split to draw scenes from (ignored when ``scenes`` is given).
         profile: the dataset profile (tiny, cpu, paper); scenes of another profile are refused.
         data_root: folder of built datasets (default ``$ACTIVERIR_DATA_ROOT`` or ``data``).
