@@ -418,7 +418,11 @@ def test_bench_engine_reports_both_timings() -> None:
     assert result["overhead_ratio"] == pytest.approx(
         result["wrapper_ms_per_rir"] / result["engine_ms_per_rir"])
     assert result["n_pairs"] == 3 and result["threads"] == os.cpu_count()
-    assert result["overhead_ratio_median"] > 0
+    assert (result["indirect_rays"], result["length"], result["sample_rate"]) == (500, 2000, FS)
+    assert result["scene"] == "shoebox-6x5x3"
+    # one engine call per pair on both sides: about 1 (0.76-1.24 measured on 2 loaded cores,
+    # 1.01 in BENCHMARKS.md); a wrapper that rendered twice would give 2
+    assert 0.5 < result["overhead_ratio_median"] < 1.8
 
 
 def test_regression_second_render_is_an_independent_monte_carlo_draw() -> None:

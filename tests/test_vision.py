@@ -315,10 +315,14 @@ def test_bench_reports_batched_and_single_frame_rates() -> None:
     from activerir.vision.bench import bench_rgbd, furnished_shoebox
 
     scene = furnished_shoebox()
-    out = bench_rgbd(scene, n_frames=6, size=16, batch=4, repeats=1)
+    out = bench_rgbd(scene, n_frames=6, size=16, batch=4, repeats=2)  # 2: past first-call costs
     assert out["n_frames"] == 6 and out["size"] == 16 and out["n_faces"] == len(scene.faces)
     for key in ("rgbd_fps", "rgbd_fps_single", "depth_fps"):
         assert out[key] > 0
     assert out["batch_over_single"] == pytest.approx(out["rgbd_fps"] / out["rgbd_fps_single"])
+    # depth alone skips the colour pass: 2.6-6 times the RGB-D rate measured at this size
+    # on 2 loaded cores (0.8-1.1 if the depth timing ran the RGB-D path)
+    assert out["rgbd_over_depth"] == pytest.approx(out["rgbd_fps"] / out["depth_fps"])
+    assert out["depth_fps"] > 1.5 * out["rgbd_fps"]
     with pytest.raises(ValueError, match="n_frames"):
         bench_rgbd(scene, n_frames=0)
