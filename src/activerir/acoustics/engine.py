@@ -4,28 +4,22 @@
 :class:`AcousticSimulator` loads a scene's mesh and materials into one engine context once and
 renders source/receiver pairs (:meth:`~AcousticSimulator.render`) and echoes, where source and
 receiver are both at the agent (:meth:`~AcousticSimulator.echoes`). It turns the engine's quiet
-failures (a bare ``SystemError``, a default material silently used, an empty or NaN impulse
-response) into :class:`EngineError` naming what failed, and keeps the engine's C++ chatter off
-the process's stdout/stderr so command-line JSON stays clean.
+failures (a bare ``SystemError``, a default material silently used, an empty or NaN response)
+into :class:`EngineError` naming what failed, and keeps the engine's C++ chatter off stdout.
 
 Conventions: Z up, metres; a receiver pose is (x, y, theta), theta in radians, 0 facing +x,
 counter-clockwise positive; outputs are (N, 2, length) float32 with channel 0 the LEFT ear.
 The engine is Monte-Carlo: two renders of the same pair differ (see :func:`noise_floor`).
 
-Example: a 6 x 4 x 3 m room, a source 2 m to the left of a listener facing +x, 0.25 s
-(checked by ``tests/test_acoustics.py``):
+Example (run by ``tests/test_acoustics.py``): a source 2 m left of a listener facing +x.
 
 >>> import numpy as np
->>> from activerir.acoustics.engine import AcousticSimulator, EngineConfig
 >>> from activerir.scenes.scene import shoebox
 >>> room = shoebox((6, 4, 3), floor="carpet", wall="brick")
 >>> with AcousticSimulator(room, EngineConfig(indirect_rays=50, length=4000)) as sim:
 ...     rir = sim.render(np.array([[3.0, 3.0]]), np.array([[3.0, 1.0, 0.0]]))
->>> rir.shape, rir.dtype
-((1, 2, 4000), dtype('float32'))
->>> bool((rir[0, 0] ** 2).sum() > (rir[0, 1] ** 2).sum())  # the left ear hears more
-True
-"""
+>>> rir.shape, rir.dtype, bool((rir[0, 0] ** 2).sum() > (rir[0, 1] ** 2).sum())  # left ear
+((1, 2, 4000), dtype('float32'), True)"""
 
 from __future__ import annotations
 
@@ -596,10 +590,8 @@ class AcousticSimulator:
 def noise_floor(sim: AcousticSimulator, sources: np.ndarray, receivers: np.ndarray,
                 profile: str | Any = "cpu") -> float:
     """The engine's Monte-Carlo noise floor: the STFT L1 between two independent renders of
-    the same queries, averaged over them, for a spectrogram profile.
-
-    No renderer can be expected to beat this error against a single ground-truth render.
-    """
+    the same queries, averaged over them, for a spectrogram profile. No renderer can be
+    expected to beat this error against a single ground-truth render."""
     from activerir.acoustics.spectrogram import stft_l1, stft_mag
 
     first = sim.render(sources, receivers)
