@@ -89,6 +89,19 @@ def test_turning_180_degrees_swaps_the_ears(room: AcousticSimulator) -> None:
     assert interaural_lag_ms(turned_w) < -0.3
 
 
+def test_headings_90_and_270_degrees_put_the_source_on_the_right_then_left(
+        room: AcousticSimulator) -> None:
+    """Issue 13: a flipped heading sign in ``heading_quaternions`` (theta -> -theta) passed
+    the binaural tests, which tried only headings 0 and pi, where the flip changes nothing.
+    A source at +x is on the right of a listener facing +y (90 degrees) and on the left of one
+    facing -y (270 degrees)."""
+    up = render_one(room, (6.0, 3.0), (4.0, 3.0, np.pi / 2))
+    down = render_one(room, (6.0, 3.0), (4.0, 3.0, 3 * np.pi / 2))
+    e_up, e_down = direct_energy_db(up), direct_energy_db(down)
+    assert e_up[1] - e_up[0] > 4.0 and -0.9 < interaural_lag_ms(up) < -0.3
+    assert e_down[0] - e_down[1] > 4.0 and 0.3 < interaural_lag_ms(down) < 0.9
+
+
 def test_heading_quaternions_map_the_listener_frame() -> None:
     theta = np.array([0.0, np.pi / 2, 2.0, -3.0])
     q = heading_quaternions(theta)
@@ -250,6 +263,17 @@ def test_output_length_is_exactly_the_configured_length() -> None:
     assert not w[0, :, -1000:].any()  # the engine stops well before 2.5 s in a soft room
 
 
+# ---------------------------------------------------------------------------- docs
+def test_engine_module_example_runs() -> None:
+    """The runnable example in ``activerir.acoustics.engine``'s docstring (issue 13)."""
+    import doctest
+
+    from activerir.acoustics import engine
+
+    result = doctest.testmod(engine, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 5 and result.failed == 0
+
+
 # ---------------------------------------------------------------------------- noise floor
 def test_noise_floor_is_below_the_difference_between_pairs_and_falls_with_rays() -> None:
     """The engine is Monte-Carlo: two renders of a pair differ (in a gypsum-walled room with
@@ -394,7 +418,11 @@ def test_bench_engine_reports_both_timings() -> None:
     assert result["overhead_ratio"] == pytest.approx(
         result["wrapper_ms_per_rir"] / result["engine_ms_per_rir"])
     assert result["n_pairs"] == 3 and result["threads"] == os.cpu_count()
-    assert result["overhead_ratio_median"] > 0
+    assert (result["indirect_rays"], result["length"], result["sample_rate"]) == (500, 2000, FS)
+    assert result["scene"] == "shoebox-6x5x3"
+    # one engine call per pair on both sides: about 1 (0.76-1.24 measured on 2 loaded cores,
+    # 1.01 in BENCHMARKS.md); a wrapper that rendered twice would give 2
+    assert 0.5 < result["overhead_ratio_median"] < 1.8
 
 
 def test_regression_second_render_is_an_independent_monte_carlo_draw() -> None:
