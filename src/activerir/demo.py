@@ -49,8 +49,12 @@ def run_demo(out: str | Path, root: str | Path) -> dict[str, object]:
 def _renderers(test: list, out: Path) -> dict[str, object]:
     """The committed FS-RIR (if this checkout has it) against the training-free baselines on
     the tiny test scene, over context sizes: a table in the summary and a plot."""
-    from activerir.evaluation.cli import model_factory
-    from activerir.evaluation.renderer_eval import EvalSettings, evaluate, plot_reports
+    from activerir.evaluation.renderer_eval import (
+        EvalSettings,
+        evaluate,
+        model_factory,
+        plot_reports,
+    )
     from activerir.models.pretrained import default_weights
 
     specs = ["nearest", "mean"]

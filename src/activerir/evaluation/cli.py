@@ -5,17 +5,13 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-import numpy as np
-
-from activerir.data.scene_data import SceneData
-from activerir.env.acoustic_model import AcousticModel, Context
 from activerir.evaluation.agents_eval import EvalAgentsArgs, cmd_eval_agents
 from activerir.evaluation.headroom import HeadroomArgs, cmd_eval_headroom
 from activerir.evaluation.renderer_eval import (
     EvalSettings,
-    ModelFactory,
     evaluate,
     markdown_table,
+    model_factory,
     plot_reports,
 )
 from activerir.evaluation.reproduce import ReproduceArgs, cmd_reproduce
@@ -26,8 +22,6 @@ from activerir.evaluation.weights import (
     cmd_publish_policy,
 )
 from activerir.io import write_json_atomic
-
-BUILTIN_MODELS = ("default", "nearest", "mean", "naf-context", "naf-dense")
 
 
 @dataclass(frozen=True)
@@ -48,55 +42,6 @@ class EvalRendererArgs:
     waveform_metrics: bool = True  # also RT60, DRR and C50 errors (ground-truth phase)
     json: str | None = None  # write the report here
     plot: str | None = None  # write STFT L1 vs context size here (PNG)
-
-
-def model_factory(spec: str, data_profile_spec: str, naf_preset: str = "cpu",
-                  naf_steps: int | None = None) -> tuple[str, ModelFactory]:
-    """(display name, factory) for a model spec: a checkpoint path or a built-in name."""
-    if spec == "nearest":
-        from activerir.env.models import NearestEchoModel
-
-        m = NearestEchoModel(spec_profile=data_profile_spec)
-        return "nearest echo", lambda d, c: m
-    if spec == "mean":
-        from activerir.models.baselines import MeanEchoModel
-
-        mm = MeanEchoModel(spec_profile=data_profile_spec)
-        return "mean echo", lambda d, c: mm
-    if spec in ("naf-context", "naf-dense"):
-        from activerir.acoustics.spectrogram import stft_mag
-        from activerir.models.naf import NAFConfig, fit_naf
-
-        cfg = NAFConfig.preset_config(naf_preset, spec_profile=data_profile_spec)
-        dense_cache: dict[str, AcousticModel] = {}
-
-        def naf(d: SceneData, c: Context | None) -> AcousticModel:
-            lo, hi = d.nodes.min(0) - 1.0, d.nodes.max(0) + 1.0
-            bounds = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
-            if spec == "naf-dense":
-                if d.scene_id not in dense_cache:
-                    mag = stft_mag(d.pool_wave.astype(np.float32), d.spec_profile).numpy()
-                    dense_cache[d.scene_id] = fit_naf(d.pool_src, d.pool_rcv, mag, bounds, cfg,
-                                                      steps=naf_steps)
-                return dense_cache[d.scene_id]
-            assert c is not None
-            return fit_naf(c.poses[:, :2], c.poses, c.echo_mag, bounds, cfg, steps=naf_steps)
-
-        return f"NAF ({'dense pool' if spec == 'naf-dense' else 'context echoes'})", naf
-    from activerir.models.pretrained import resolve_weights
-
-    path = resolve_weights(spec)
-    if path is None and spec == "default":
-        raise SystemExit("--model default: this checkout has no committed weights; train "
-                         "with activerir train-renderer and publish with "
-                         "activerir publish-weights")
-    if path is None:
-        raise SystemExit(f"--model {spec!r}: no such checkpoint; give a .pt file or one of "
-                         f"{', '.join(BUILTIN_MODELS)}")
-    from activerir.models.checkpoint import load_checkpoint
-
-    ck = load_checkpoint(path, spec_profile=data_profile_spec)
-    return f"FS-RIR ({path.parent.name or path.stem})", lambda d, c: ck.model
 
 
 def cmd_eval_renderer(a: EvalRendererArgs) -> int:

@@ -40,6 +40,8 @@ from activerir.env.acoustic_model import AcousticModel, Context
 
 #: builds the model for one scene (NAF is fitted per scene and per context)
 ModelFactory = Callable[[SceneData, Context | None], AcousticModel]
+#: model specs besides checkpoint paths
+BUILTIN_MODELS = ("default", "nearest", "mean", "naf-context", "naf-dense")
 
 
 def score(pred_mag: np.ndarray, d: SceneData, waveform_metrics: bool = True
@@ -214,3 +216,52 @@ def plot_reports(reports: list[dict[str, object]], out: str | Path) -> Path:
     ax.legend(fontsize=8)
     fig.tight_layout()
     return save_figure_atomic(fig, out)
+
+
+def model_factory(spec: str, data_profile_spec: str, naf_preset: str = "cpu",
+                  naf_steps: int | None = None) -> tuple[str, ModelFactory]:
+    """(display name, factory) for a model spec: a checkpoint path or a built-in name."""
+    if spec == "nearest":
+        from activerir.env.models import NearestEchoModel
+
+        m = NearestEchoModel(spec_profile=data_profile_spec)
+        return "nearest echo", lambda d, c: m
+    if spec == "mean":
+        from activerir.models.baselines import MeanEchoModel
+
+        mm = MeanEchoModel(spec_profile=data_profile_spec)
+        return "mean echo", lambda d, c: mm
+    if spec in ("naf-context", "naf-dense"):
+        from activerir.acoustics.spectrogram import stft_mag
+        from activerir.models.naf import NAFConfig, fit_naf
+
+        cfg = NAFConfig.preset_config(naf_preset, spec_profile=data_profile_spec)
+        dense_cache: dict[str, AcousticModel] = {}
+
+        def naf(d: SceneData, c: Context | None) -> AcousticModel:
+            lo, hi = d.nodes.min(0) - 1.0, d.nodes.max(0) + 1.0
+            bounds = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
+            if spec == "naf-dense":
+                if d.scene_id not in dense_cache:
+                    mag = stft_mag(d.pool_wave.astype(np.float32), d.spec_profile).numpy()
+                    dense_cache[d.scene_id] = fit_naf(d.pool_src, d.pool_rcv, mag, bounds, cfg,
+                                                      steps=naf_steps)
+                return dense_cache[d.scene_id]
+            assert c is not None
+            return fit_naf(c.poses[:, :2], c.poses, c.echo_mag, bounds, cfg, steps=naf_steps)
+
+        return f"NAF ({'dense pool' if spec == 'naf-dense' else 'context echoes'})", naf
+    from activerir.models.pretrained import resolve_weights
+
+    path = resolve_weights(spec)
+    if path is None and spec == "default":
+        raise SystemExit("--model default: this checkout has no committed weights; train "
+                         "with activerir train-renderer and publish with "
+                         "activerir publish-weights")
+    if path is None:
+        raise SystemExit(f"--model {spec!r}: no such checkpoint; give a .pt file or one of "
+                         f"{', '.join(BUILTIN_MODELS)}")
+    from activerir.models.checkpoint import load_checkpoint
+
+    ck = load_checkpoint(path, spec_profile=data_profile_spec)
+    return f"FS-RIR ({path.parent.name or path.stem})", lambda d, c: ck.model

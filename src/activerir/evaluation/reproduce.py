@@ -105,8 +105,7 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
         plot_curves,
         policy_summary,
     )
-    from activerir.evaluation.cli import model_factory
-    from activerir.evaluation.renderer_eval import EvalSettings, evaluate
+    from activerir.evaluation.renderer_eval import EvalSettings, evaluate, model_factory
 
     a = _resolved(a)
     out = Path(a.out)
