@@ -23,6 +23,8 @@ class BenchArgs:
     scenes: int = 12  # sim: default scenes timed for scene_generate_s
     root: str = "data"  # sim: dataset root whose stored build timings give scene_build_s
     seed: int = 0  # benchmark seed
+    policy_preset: str = "fast"  # policy: the policy preset timed (fast, cpu, paper, tiny)
+    policy_steps: int = 0  # policy: rollout steps per environment (0: one episode, T + 1)
 
 
 def machine() -> dict[str, object]:
@@ -141,7 +143,7 @@ def cmd_bench(a: BenchArgs) -> int:
     elif a.target == "policy":
         from activerir.training.bench import bench_policy
 
-        result = bench_policy()
+        result = bench_policy(preset=a.policy_preset, steps=a.policy_steps, seed=a.seed)
         result["machine"] = machine()
     else:
         raise SystemExit(f"unknown bench target {a.target!r}; expected sim, env, renderer or "

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from activerir.models.policy import OBS_KEYS, ActiveRIRPolicy, load_policy
+from activerir.models.policy import ActiveRIRPolicy, load_policy
 
 
 class PolicyAgent:
@@ -40,8 +40,8 @@ class PolicyAgent:
             ) -> int | np.ndarray:
         del info  # the policy sees observations only
         batched = np.ndim(obs["time_left"]) == 2
-        o = {k: torch.as_tensor(np.asarray(obs[k]) if batched else np.asarray(obs[k])[None])
-             for k in OBS_KEYS}
+        o = self.policy.inputs({k: np.asarray(obs[k]) if batched else np.asarray(obs[k])[None]
+                                for k in self.policy.config.obs_keys})
         b = len(o["time_left"])
         if self._state is None or len(self._state) != b:
             self._state = self.policy.initial_state(b)

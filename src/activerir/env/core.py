@@ -268,11 +268,14 @@ class EpisodeBatch:
         pred = self.model.predict(self.context_of(row), Queries(st.query_src, st.query_rcv))
         return query_errors(np.asarray(pred, np.float32), st.query_mag)
 
-    def context_of(self, row: int) -> Context:
+    def context_of(self, row: int, extra_view: int | None = None) -> Context:
         """Episode ``row``'s context for an acoustic model, in scene coordinates. Its poses are
         the true ones: the reward is the simulator's, which knows where each sample was taken
-        (the pose readings are in ``context_reading``)."""
+        (the pose readings are in ``context_reading``). ``extra_view``: a global view id
+        appended, the context as it would be after sampling there."""
         views = self.context[row, : self.taken[row]]
+        if extra_view is not None:
+            views = np.append(views, extra_view)
         scene = self.tables.scenes[self.scene[row]].scene
         local = views - 4 * self.tables.node_offset[self.scene[row]]
         n, k = local // 4, local % 4
@@ -313,6 +316,27 @@ class EpisodeBatch:
             "samples_left": ((cfg.sample_budget - self.taken[rows]) / cfg.sample_budget
                              ).astype(np.float32)[:, None],
         }
+
+    # ------------------------------------------------------------------ state
+    def state_dict(self) -> dict[str, Any]:
+        """Every episode's state as numpy arrays (and the per-query errors), to continue the
+        episodes exactly after :meth:`load_state_dict` (training that resumes mid-episode)."""
+        out: dict[str, Any] = {k: v.copy() for k, v in vars(self).items()
+                               if isinstance(v, np.ndarray)}
+        out["errors"] = [None if e is None else e.copy() for e in self.errors]
+        return out
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`'s arrays (same tables, config and number of episodes)."""
+        for k, v in vars(self).items():
+            if isinstance(v, np.ndarray):
+                new = np.asarray(state[k])
+                if new.shape != v.shape:
+                    raise ValueError(f"episode state {k!r} is {new.shape}, this batch holds "
+                                     f"{v.shape}: saved with another config or number of "
+                                     "environments")
+                setattr(self, k, new.astype(v.dtype, copy=True))
+        self.errors = [None if e is None else np.asarray(e).copy() for e in state["errors"]]
 
     # ------------------------------------------------------------------ info
     def _context_arrays(self, row: int) -> dict[str, np.ndarray]:

@@ -122,6 +122,28 @@ class ActiveAcousticSamplingVectorEnv(VectorEnv):
         terminated = np.zeros(self.num_envs, bool)
         return self.core.observe(self._rows), rewards, terminated, truncated, self._infos()
 
+    def get_state(self) -> dict[str, Any]:
+        """The episodes' state and every sub-environment's generator (plain arrays, dicts
+        and ints), so that :meth:`set_state` continues them step for step."""
+        return {"core": self.core.state_dict(),
+                "rngs": [None if r is None else r.bit_generator.state for r in self._rngs],
+                "needs_reset": self._needs_reset.copy(), "started": self._started}
+
+    def set_state(self, state: dict[str, Any]) -> dict[str, np.ndarray]:
+        """Restore :meth:`get_state`; returns the current observation."""
+        rngs = state["rngs"]
+        if len(rngs) != self.num_envs:
+            raise ValueError(f"the state holds {len(rngs)} environments, this vector env "
+                             f"{self.num_envs}")
+        self.core.load_state_dict(state["core"])
+        for i, st in enumerate(rngs):
+            if st is not None:
+                self._rngs[i], _ = seeding.np_random(0)
+                self._rngs[i].bit_generator.state = st  # type: ignore[union-attr]
+        self._needs_reset = np.asarray(state["needs_reset"], bool).copy()
+        self._started = bool(state["started"])
+        return self.core.observe(self._rows)
+
     def render(self) -> tuple[np.ndarray, ...] | None:
         if self.render_mode != "rgb_array":
             return None

@@ -167,6 +167,27 @@ def prepare_images(rgb: np.ndarray | torch.Tensor, depth: np.ndarray | torch.Ten
     return x
 
 
+#: for output phase a (row or column 2m + a) of a kernel-4 stride-2 padding-1 transposed
+#: convolution, the kernel tap read at input offset e = -1, 0, +1 from m (None: no tap)
+_PHASE_TAPS = ((3, 1, None), (None, 2, 0))
+
+
+def subpixel_weight(w: torch.Tensor) -> torch.Tensor:
+    """A ConvTranspose2d weight (C_in, C_out, 4, 4) (stride 2, padding 1) as the weight
+    (4 C_out, C_in, 3, 3) of a padding-1 convolution whose output, pixel-shuffled by 2, is the
+    transposed convolution's: output row 2m + a sums input rows m + e with tap
+    ``_PHASE_TAPS[a][e + 1]`` (and likewise for columns)."""
+    c_in, c_out = w.shape[:2]
+    out = w.new_zeros(c_out, 2, 2, c_in, 3, 3)  # (o, a, b, c, ey, ex): pixel_shuffle order
+    for a in range(2):
+        for b in range(2):
+            for ey, ky in enumerate(_PHASE_TAPS[a]):
+                for ex, kx in enumerate(_PHASE_TAPS[b]):
+                    if ky is not None and kx is not None:
+                        out[:, a, b, :, ey, ex] = w[:, :, ky, kx].T  # (C_out, C_in)
+    return out.reshape(4 * c_out, c_in, 3, 3).contiguous(memory_format=torch.channels_last)
+
+
 class SpecDecoder(nn.Module):
     """(N, d_model) tokens -> (N, 2, F, T) log magnitude: a linear map to a small grid, then
     x2 transposed convolutions (kernel 4) with norm + ReLU, then a convolution to 2 channels
@@ -199,11 +220,37 @@ class SpecDecoder(nn.Module):
             nn.init.zeros_(self.early.weight)
             nn.init.zeros_(self.early.bias)
 
+    def _subpixel_weights(self) -> list[torch.Tensor]:
+        """Each x2 transposed convolution's weight as a 3x3 convolution to 4 C_out channels
+        (cached until the weights change), for :meth:`_ups_subpixel`."""
+        deconvs = [m for m in self.ups if isinstance(m, nn.ConvTranspose2d)]
+        key = tuple((m.weight.data_ptr(), m.weight._version) for m in deconvs)
+        if getattr(self, "_subpixel_key", None) != key:
+            self._subpixel = [subpixel_weight(m.weight.detach()) for m in deconvs]
+            self._subpixel_key = key
+        return self._subpixel
+
+    def _ups_subpixel(self, h: torch.Tensor) -> torch.Tensor:
+        """``self.ups(h)`` computed with each transposed convolution (kernel 4, stride 2,
+        padding 1) as a 3x3 convolution to 4 C_out channels and a x2 pixel shuffle: the same
+        sums (up to rounding), and faster on CPUs, whose oneDNN transposed convolutions are
+        slow at these sizes (1.2 to 1.5x for the cpu preset's, one thread, BENCHMARKS.md)."""
+        weights = iter(self._subpixel_weights())
+        for m in self.ups:
+            if isinstance(m, nn.ConvTranspose2d):
+                h = F.pixel_shuffle(F.conv2d(h, next(weights), padding=1), 2)  # (N, C, 2f, 2t)
+                h = h.contiguous(memory_format=torch.channels_last)
+            else:
+                h = m(h)
+        return h
+
     def forward(self, tokens: torch.Tensor) -> torch.Tensor:
         n, r = tokens.shape[0], self.r
         h = F.relu(self.fc(tokens)).view(n, -1, *self.start)  # (N, c0, f0, t0)
         h = h.contiguous(memory_format=torch.channels_last)  # oneDNN's fast layout on CPU
-        h = self.out(self.ups(h))  # (N, 2 r^2, f, t), f = f0 2^n
+        # without autograd (prediction: the reward, evaluation) the faster equivalent
+        ups = self._ups_subpixel if not torch.is_grad_enabled() else self.ups
+        h = self.out(ups(h))  # (N, 2 r^2, f, t), f = f0 2^n
         # sub-pixel shuffle (as nn.PixelShuffle: channel c r^2 + i r + j -> pixel
         # (r f + i, r t + j))
         # done by hand so only the columns that survive the crop are copied

@@ -8,27 +8,42 @@ the episode's start. Their concatenation, with the remaining-time and remaining-
 fractions, is fused by a linear layer, a GRU carries the history, and an actor (6 logits, the
 ``motion x {Sample, Skip}`` actions) and a critic read the GRU's output.
 
-Two presets of one config: ``paper`` (the public code's sizes: 512-wide encoders, GRU 512) and
-``cpu`` (default: small encoders and GRU 128, so that PPO runs on two cores). ``tiny`` is for
-tests.
+Presets of one config: ``paper`` (the public code's sizes: 512-wide encoders, GRU 512, all
+encoders trained end to end), ``cpu`` (default: small encoders and GRU 128) and ``fast`` (beyond
+the paper, for throughput on two cores: ``features="frozen"`` and a pooled map encoder, below).
+``tiny`` and ``tiny-fast`` are for tests.
+
+``features="frozen"``: the views and echoes an agent can observe are a fixed table (one RGB-D
+frame and one echo per node and heading), so instead of a CNN trained end to end the policy
+reads features of them computed once by a frozen encoder: the reward renderer's own FS-RIR
+visual (RGB-D) and echo encoders, copied into the policy (:meth:`ActiveRIRPolicy.
+load_frozen_encoders`) and cached per distinct frame (:class:`FrozenFeatures`). The rollout
+buffer stores these features, so a PPO update never runs an image or echo CNN.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
 from activerir.env.config import NUM_ACTIONS
 from activerir.models.encoding import sinusoids
-from activerir.models.resnet import ResNet
+from activerir.models.resnet import ResNet, norm2d
 
 #: observation keys the network reads (the environment's ``Dict`` space)
 OBS_KEYS = ("rgb", "map", "echo", "pose", "time_left", "samples_left")
+#: ... and those of a ``features="frozen"`` policy, which also reads ``depth`` (for RGB-D)
+FROZEN_OBS_KEYS = ("rgb", "depth", "map", "echo", "pose", "time_left", "samples_left")
+#: what a frozen-features policy's network reads (and its rollout buffer stores) instead of
+#: rgb, depth and echo: the frozen view feature, and the echo feature plus a "heard" flag
+FROZEN_INPUT_KEYS = ("view_feat", "map", "echo_feat", "pose", "time_left", "samples_left")
 
 
 @dataclass(frozen=True)
@@ -51,11 +66,42 @@ class PolicyConfig:
     """width of the fused observation fed to the GRU"""
     hidden: int = 128
     """GRU hidden size"""
+    features: str = "learned"
+    """RGB and echo encoders: ``learned`` (ResNets trained end to end, the paper's) or
+    ``frozen`` (the FS-RIR encoders of preset ``frozen_preset``, frozen, features cached per
+    frame; beyond the paper)"""
+    frozen_preset: str = "cpu"
+    """FS-RIR preset whose visual and echo encoders give the frozen features"""
+    map_encoder: str = "resnet"
+    """``resnet`` (the ResNet of ``widths`` on the full map crop) or ``pooled`` (the crop
+    average-pooled to ``map_grid`` x ``map_grid``, then two strided 3x3 convolutions; beyond
+    the paper)"""
+    map_grid: int = 16
+    """side of the grid the ``pooled`` map encoder pools the crop to (64 cells of 0.1 m: 0.4 m
+    per pooled cell)"""
+    map_widths: tuple[int, int] = (16, 32)
+    """channels of the ``pooled`` map encoder's two convolutions"""
 
     def __post_init__(self) -> None:
         if len(self.widths) != len(self.blocks):
             raise ValueError(f"widths {self.widths} and blocks {self.blocks} need one entry per "
                              "stage")
+        if self.features not in ("learned", "frozen"):
+            raise ValueError(f"features {self.features!r}: expected 'learned' or 'frozen'")
+        if self.map_encoder not in ("resnet", "pooled"):
+            raise ValueError(f"map_encoder {self.map_encoder!r}: expected 'resnet' or 'pooled'")
+        if self.map_grid < 4:
+            raise ValueError(f"map_grid {self.map_grid}: expected >= 4 cells")
+
+    @property
+    def obs_keys(self) -> tuple[str, ...]:
+        """The environment observation keys this policy reads."""
+        return FROZEN_OBS_KEYS if self.features == "frozen" else OBS_KEYS
+
+    @property
+    def input_keys(self) -> tuple[str, ...]:
+        """The keys of :meth:`ActiveRIRPolicy.inputs` (what the network and the buffer hold)."""
+        return FROZEN_INPUT_KEYS if self.features == "frozen" else OBS_KEYS
 
     @classmethod
     def preset_config(cls, name: str, **overrides: object) -> PolicyConfig:
@@ -64,11 +110,112 @@ class PolicyConfig:
             "cpu": {},
             "paper": dict(widths=(64, 128, 256, 512), blocks=(2, 2, 2, 2), stem_kernel=7,
                           fuse_dim=512, hidden=512),
+            "fast": dict(features="frozen", map_encoder="pooled", fuse_dim=64, hidden=64),
             "tiny": dict(widths=(8, 16), blocks=(1, 1), stem_kernel=3, fuse_dim=32, hidden=32),
+            "tiny-fast": dict(widths=(8, 16), blocks=(1, 1), stem_kernel=3, fuse_dim=32,
+                              hidden=32, features="frozen", map_encoder="pooled",
+                              map_widths=(8, 16)),
         }
         if name not in presets:
             raise ValueError(f"unknown policy preset {name!r}; known: {', '.join(presets)}")
         return cls(preset=name, **{**presets[name], **overrides})  # type: ignore[arg-type]
+
+
+class PooledMapEncoder(nn.Module):
+    """(N, 4, S, S) map -> (N, out_dim): average pooling to a ``grid`` x ``grid`` map, two
+    stride-2 3x3 convolutions with normalisation and ReLU, a linear layer on the flat grid."""
+
+    def __init__(self, grid: int, widths: tuple[int, int], out_dim: int, norm: str) -> None:
+        super().__init__()
+        self.pool = nn.AdaptiveAvgPool2d(grid)
+        self.convs = nn.Sequential(
+            nn.Conv2d(4, widths[0], 3, stride=2, padding=1, bias=False), norm2d(norm, widths[0]),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(widths[0], widths[1], 3, stride=2, padding=1, bias=False),
+            norm2d(norm, widths[1]), nn.ReLU(inplace=True))
+        side = ((grid + 1) // 2 + 1) // 2  # after two stride-2 convolutions with padding 1
+        self.out = nn.Linear(widths[1] * side * side, out_dim)
+        self.out_dim = out_dim
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.convs(self.pool(x))  # (N, w1, grid / 4, grid / 4)
+        return torch.relu(self.out(h.flatten(1)))  # (N, out_dim)
+
+
+class FrozenFeatures(nn.Module):
+    """FS-RIR's visual and echo encoders, frozen, with their outputs cached per distinct frame.
+
+    The weights are buffers (saved with the policy, never trained); the cache maps a frame's
+    bytes to its feature, so each (node, heading) view or echo goes through a CNN once.
+    """
+
+    def __init__(self, preset: str) -> None:
+        super().__init__()
+        from activerir.models.fsrir import FSRIRConfig
+
+        cfg = FSRIRConfig.preset_config(preset)
+        self.fsrir_config = cfg
+        self.visual = ResNet(4, cfg.enc_widths, cfg.enc_blocks, cfg.enc_stem_kernel, cfg.norm)
+        self.echo = ResNet(2, cfg.enc_widths, cfg.enc_blocks, cfg.enc_stem_kernel, cfg.norm)
+        for p in self.parameters():
+            p.requires_grad_(False)
+        self.dim = cfg.enc_widths[-1]
+        self._cache: dict[str, dict[bytes, torch.Tensor]] = {"visual": {}, "echo": {}}
+
+    def load_from(self, fsrir: nn.Module) -> None:
+        """Copy the encoders of a trained FS-RIR (its config must be of this preset's
+        architecture); clears the cache."""
+        cfg = fsrir.config  # type: ignore[attr-defined]
+        mine = self.fsrir_config
+        if (cfg.enc_widths, cfg.enc_blocks, cfg.enc_stem_kernel, cfg.norm) != (
+                mine.enc_widths, mine.enc_blocks, mine.enc_stem_kernel, mine.norm) \
+                or fsrir.visual_enc is None:  # type: ignore[attr-defined]
+            raise ValueError(f"the frozen features need FS-RIR preset {mine.preset!r}'s "
+                             f"encoders; this renderer is preset {cfg.preset!r} with encoders "
+                             f"{cfg.enc_widths} (visual input: {cfg.use_visual})")
+        self.visual.load_state_dict(fsrir.visual_enc.state_dict())  # type: ignore[attr-defined]
+        self.echo.load_state_dict(fsrir.echo_enc.state_dict())  # type: ignore[attr-defined]
+        self.clear_cache()
+
+    def clear_cache(self) -> None:
+        self._cache = {"visual": {}, "echo": {}}
+
+    def _cached(self, kind: str, frames: list[np.ndarray], encode: Any) -> torch.Tensor:
+        cache = self._cache[kind]
+        keys = [hashlib.blake2b(f.tobytes(), digest_size=16).digest() for f in frames]
+        todo = sorted({k: i for i, k in enumerate(keys) if k not in cache}.items(),
+                      key=lambda kv: kv[1])
+        if todo:
+            with torch.no_grad():
+                feats = encode([frames[i] for _, i in todo])  # (M, dim)
+            for (k, _), f in zip(todo, feats, strict=True):
+                cache[k] = f
+        return torch.stack([cache[k] for k in keys]) if keys else torch.zeros(0, self.dim)
+
+    def views(self, rgb: np.ndarray, depth: np.ndarray) -> torch.Tensor:
+        """(N, dim) features of N views: rgb (N, H, W, 3) uint8, depth (N, H, W, 1) metres."""
+        from activerir.models.fsrir import prepare_images
+
+        cfg = self.fsrir_config
+        frames = [np.concatenate([r.reshape(-1).view(np.uint8),
+                                  np.ascontiguousarray(d, np.float32).reshape(-1).view(np.uint8)])
+                  for r, d in zip(rgb, depth, strict=True)]
+        shape = rgb.shape[1:]
+
+        def encode(fs: list[np.ndarray]) -> torch.Tensor:
+            n = int(np.prod(shape))
+            r = np.stack([f[:n].reshape(shape) for f in fs])
+            d = np.stack([f[n:].view(np.float32).reshape(shape[:2]) for f in fs])
+            x = prepare_images(r, d, cfg.image_size, cfg.max_depth)  # (M, 4, S, S)
+            return self.visual(x)
+
+        return self._cached("visual", frames, encode)
+
+    def echoes(self, echo: np.ndarray) -> torch.Tensor:
+        """(N, dim) features of N echo log magnitudes (N, 2, F, T)."""
+        frames = [np.ascontiguousarray(e, np.float32) for e in echo]
+        return self._cached("echo", frames,
+                            lambda fs: self.echo(torch.as_tensor(np.stack(fs))))
 
 
 def policy_config_from_dict(d: dict) -> PolicyConfig:
@@ -87,9 +234,23 @@ class ActiveRIRPolicy(nn.Module):
         super().__init__()
         cfg = config or PolicyConfig()
         self.config = cfg
-        self.rgb_enc = ResNet(3, cfg.widths, cfg.blocks, cfg.stem_kernel, cfg.norm)
-        self.map_enc = ResNet(4, cfg.widths, cfg.blocks, cfg.stem_kernel, cfg.norm)
-        self.echo_enc = ResNet(2, cfg.widths, cfg.blocks, cfg.stem_kernel, cfg.norm)
+        self.frozen: FrozenFeatures | None = None
+        map_enc: nn.Module
+        if cfg.map_encoder == "pooled":
+            map_enc = PooledMapEncoder(cfg.map_grid, cfg.map_widths, cfg.widths[-1], cfg.norm)
+        else:
+            map_enc = ResNet(4, cfg.widths, cfg.blocks, cfg.stem_kernel, cfg.norm)
+        self.map_enc = map_enc
+        if cfg.features == "frozen":
+            self.frozen = FrozenFeatures(cfg.frozen_preset)
+            d = self.frozen.dim
+            # a trained projection of each frozen feature, so the fused layer sees features
+            # of the policy's own scale; the "no echo" input is a learned vector as below
+            self.view_proj = nn.Sequential(nn.Linear(d, cfg.widths[-1]), nn.ReLU(inplace=True))
+            self.echo_proj = nn.Sequential(nn.Linear(d, cfg.widths[-1]), nn.ReLU(inplace=True))
+        else:
+            self.rgb_enc = ResNet(3, cfg.widths, cfg.blocks, cfg.stem_kernel, cfg.norm)
+            self.echo_enc = ResNet(2, cfg.widths, cfg.blocks, cfg.stem_kernel, cfg.norm)
         self.no_echo = nn.Parameter(torch.zeros(cfg.widths[-1]))
         self.register_buffer("freqs", torch.tensor(cfg.pose_freqs, dtype=torch.float32),
                              persistent=False)
@@ -102,23 +263,72 @@ class ActiveRIRPolicy(nn.Module):
         nn.init.orthogonal_(self.actor.weight, gain=0.01)  # near-uniform first policy
         nn.init.zeros_(self.actor.bias)
 
+    def trainable_parameters(self) -> list[nn.Parameter]:
+        """The parameters an optimizer updates (not the frozen encoders')."""
+        return [p for p in self.parameters() if p.requires_grad]
+
     def initial_state(self, batch: int) -> torch.Tensor:
         """(B, hidden) zeros: the GRU state at an episode's start."""
         return torch.zeros(batch, self.config.hidden, device=self.actor.weight.device)
 
-    def encode(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
-        """(N, fuse_dim) fused features of N observations (batched environment arrays)."""
-        rgb = obs["rgb"].to(torch.float32).permute(0, 3, 1, 2) / 255.0  # (N, 3, H, W)
-        occ = obs["map"].to(torch.float32).permute(0, 3, 1, 2) / 255.0  # (N, 4, S, S)
-        echo = obs["echo"].to(torch.float32)  # (N, 2, F, T) log magnitude, zeros if skipped
-        heard = echo.flatten(1).abs().amax(dim=1) > 0  # (N,) an echo came with this step
-        a = self.no_echo.expand(len(echo), -1).clone()  # (N, feat)
+    def load_frozen_encoders(self, fsrir: nn.Module) -> None:
+        """Copy a trained FS-RIR's visual and echo encoders into the frozen features (a
+        ``features="frozen"`` policy only; the reward renderer's, so they match its data)."""
+        if self.frozen is None:
+            raise ValueError(f"policy preset {self.config.preset!r} learns its encoders "
+                             "(features='learned'); there are no frozen encoders to load")
+        self.frozen.load_from(fsrir)
+
+    def inputs(self, obs: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """The network's inputs (``config.input_keys``) from batched environment observations
+        (arrays with a leading (N,) axis): the observations themselves, or for frozen
+        features the cached view and echo features in place of rgb, depth and echo."""
+        if self.frozen is None:
+            return {k: torch.as_tensor(np.asarray(obs[k])) for k in OBS_KEYS}
+        echo = np.asarray(obs["echo"], np.float32)  # (N, 2, F, T) zeros if none was heard
+        heard = np.abs(echo.reshape(len(echo), -1)).max(axis=1) > 0  # (N,)
+        e = torch.zeros(len(echo), self.frozen.dim + 1)  # (N, dim + 1): feature, heard flag
         if heard.any():
-            a[heard] = self.echo_enc(echo[heard])
+            e[torch.as_tensor(heard), :-1] = self.frozen.echoes(echo[heard])
+            e[torch.as_tensor(heard), -1] = 1.0
+        out = {"view_feat": self.frozen.views(np.asarray(obs["rgb"]), np.asarray(obs["depth"])),
+               "echo_feat": e}
+        for k in ("map", "pose", "time_left", "samples_left"):
+            out[k] = torch.as_tensor(np.asarray(obs[k]))
+        return out
+
+    def input_space(self, obs_space: Any) -> dict[str, tuple[tuple, np.dtype]]:
+        """Shapes and dtypes of :meth:`inputs` for one environment's ``Dict`` space."""
+        space = {}
+        for k in self.config.input_keys:
+            if k == "view_feat":
+                space[k] = ((self.frozen.dim,), np.dtype(np.float32))  # type: ignore[union-attr]
+            elif k == "echo_feat":
+                space[k] = ((self.frozen.dim + 1,), np.dtype(np.float32))  # type: ignore[union-attr]
+            else:
+                space[k] = (obs_space[k].shape, obs_space[k].dtype)
+        return space
+
+    def encode(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
+        """(N, fuse_dim) fused features of N inputs (:meth:`inputs`, batched)."""
+        occ = obs["map"].to(torch.float32).permute(0, 3, 1, 2) / 255.0  # (N, 4, S, S)
+        if self.frozen is not None:
+            v = self.view_proj(obs["view_feat"])  # (N, feat)
+            ef = obs["echo_feat"]  # (N, dim + 1): frozen echo feature, heard flag
+            heard = ef[:, -1:]  # (N, 1)
+            a = heard * self.echo_proj(ef[:, :-1]) + (1 - heard) * self.no_echo
+        else:
+            rgb = obs["rgb"].to(torch.float32).permute(0, 3, 1, 2) / 255.0  # (N, 3, H, W)
+            echo = obs["echo"].to(torch.float32)  # (N, 2, F, T) log magnitude, zeros if skipped
+            heard_b = echo.flatten(1).abs().amax(dim=1) > 0  # (N,) an echo came with this step
+            a = self.no_echo.expand(len(echo), -1).clone()  # (N, feat)
+            if heard_b.any():
+                a[heard_b] = self.echo_enc(echo[heard_b])
+            v = self.rgb_enc(rgb)
         pose = obs["pose"].to(torch.float32)  # (N, 4) x, y, sin, cos
         p = torch.cat([sinusoids(pose[:, :2], self.freqs), pose[:, 2:]], dim=-1)
         extra = torch.cat([obs["time_left"], obs["samples_left"]], dim=-1).to(torch.float32)
-        return self.fuse(torch.cat([self.rgb_enc(rgb), self.map_enc(occ), a, p, extra], -1))
+        return self.fuse(torch.cat([v, self.map_enc(occ), a, p, extra], -1))
 
     def forward(self, obs: dict[str, torch.Tensor], state: torch.Tensor, starts: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -133,7 +343,8 @@ class ActiveRIRPolicy(nn.Module):
             (L, B, 6) action logits, (L, B) values, (B, hidden) state after the last step.
         """
         steps, b = starts.shape
-        flat = {k: v.reshape(steps * b, *v.shape[2:]) for k, v in obs.items() if k in OBS_KEYS}
+        keys = self.config.input_keys
+        flat = {k: v.reshape(steps * b, *v.shape[2:]) for k, v in obs.items() if k in keys}
         x = self.encode(flat).view(steps, b, -1)  # (L, B, fuse)
         keep = (~starts).to(x.dtype)[..., None]  # (L, B, 1)
         h = state[None]  # (1, B, hidden)

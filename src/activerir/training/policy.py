@@ -6,13 +6,25 @@ The paper's reward ablations (Table II) are named reward configs (``--reward``):
 
 - ``activerir``: lA rA + lV rV + lN rN (the paper's);
 - ``coverage`` (V), ``novelty`` (N), ``exploration`` (V + N): no acoustic term;
+- ``coverage-acoustic`` (V + A), ``novelty-acoustic`` (N + A);
 - ``local``: the acoustic term on the query nearest to the agent (with V + N).
 
 Every ``--val-every`` updates the policy runs ``--val-episodes`` seeded episodes on the
 validation split and the mean final STFT L1 (the renderer on the scene's evaluation queries
 given the episode's samples, the paper's metric) is logged; ``best.pt`` keeps the best.
 ``last.pt`` is written every few minutes and on interrupt; ``--resume`` continues from it
-(weights, optimizer, update count and RNG states; the environments start new episodes).
+(``--resume-from``: from a given checkpoint): weights, optimizer, update count and, for every
+process, its RNG states and its environments' episodes, which continue where they stopped, so
+a resumed run reaches the parameters of an uninterrupted one (:mod:`activerir.training.
+resume`). A checkpoint of another policy preset, reward, teacher or observation space is
+refused, naming both. ``totals`` in the checkpoint and in ``train_result.json`` add up the
+steps, wall time and runs of every run that continued it.
+
+Beyond the paper: ``--imitate TEACHER`` trains the policy by behaviour cloning of a teacher
+instead of PPO (:mod:`activerir.training.imitation`), and ``--init-from CKPT`` starts PPO from
+such a checkpoint's weights. ``--preset fast`` reads frozen FS-RIR features of its views and
+echoes (:mod:`activerir.models.policy`), for throughput.
+
 Several processes: ``torchrun --nproc-per-node P -m activerir train-policy ...`` (DD-PPO:
 each process steps its own environments, gradients are averaged).
 """
@@ -42,7 +54,6 @@ from activerir.training.ppo import (
     RolloutBuffer,
     bootstrap_value,
     collect_rollout,
-    obs_tensors,
     ppo_update,
 )
 
@@ -52,6 +63,8 @@ REWARDS: dict[str, dict[str, Any]] = {
     "coverage": {"acoustic": 0.0, "novelty": 0.0},
     "novelty": {"acoustic": 0.0, "coverage": 0.0},
     "exploration": {"acoustic": 0.0},
+    "coverage-acoustic": {"novelty": 0.0},
+    "novelty-acoustic": {"coverage": 0.0},
     "local": {"scope": "local"},
 }
 
@@ -60,8 +73,8 @@ REWARDS: dict[str, dict[str, Any]] = {
 class TrainPolicyArgs:
     """activerir train-policy"""
 
-    preset: str = "cpu"  # policy network preset: cpu, paper or tiny
-    reward: str = "activerir"  # reward variant: activerir, coverage, novelty, exploration, local
+    preset: str = "cpu"  # policy preset: cpu, paper, fast (frozen features), tiny, tiny-fast
+    reward: str = "activerir"  # reward (Table II names: see the module docstring)
     model: str = "default"  # reward renderer: default (committed FS-RIR), nearest, or a .pt
     reference_error: float | None = None  # rescale rA by 8e-3 / this (see RewardConfig)
     profile: str = "cpu"  # dataset profile: tiny, cpu or paper
@@ -84,7 +97,11 @@ class TrainPolicyArgs:
     val_split: str = "val"  # split validated on
     checkpoint_minutes: float = 5.0  # minutes between last.pt checkpoints
     max_minutes: float = 0.0  # stop (with a checkpoint) after this many minutes (0: no limit)
-    resume: bool = False  # continue from out/last.pt
+    resume: bool = False  # continue from out/last.pt (its run settings must be this run's)
+    resume_from: str = ""  # continue from this checkpoint instead (implies --resume)
+    init_from: str = ""  # start from this policy checkpoint's weights (e.g. an --imitate run)
+    imitate: str = ""  # behaviour cloning of a teacher (frontier, oracle) instead of PPO
+    reward_queries: int = 60  # K, fixed queries per scene of the acoustic reward (paper: 60)
     threads: int = 0  # torch threads (0: torch's default)
     progress: bool = True  # show a progress bar
 
@@ -97,6 +114,7 @@ class TrainPolicyArgs:
         if self.reward not in REWARDS:
             raise ValueError(f"unknown reward {self.reward!r}; known: {', '.join(REWARDS)}")
         over = dict(REWARDS[self.reward])
+        over["num_queries"] = self.reward_queries
         if self.reference_error is not None:
             over["reference_error"] = self.reference_error
         return EnvConfig(time_budget=self.time_budget, sample_budget=self.sample_budget,
@@ -140,7 +158,7 @@ def run_policy_episodes(policy: ActiveRIRPolicy, env: Any, model: AcousticModel,
     ret = np.zeros(b)
     out: list[dict[str, float] | None] = [None] * b
     for _ in range(env.config.time_budget):
-        o = obs_tensors(obs)
+        o = policy.inputs(obs)
         starts = o["time_left"][:, 0] >= 1.0
         action, _, _, state = policy.act(o, state, starts, deterministic, gen)
         obs, rew, _, trunc, info = env.step(action.numpy())
@@ -153,10 +171,40 @@ def run_policy_episodes(policy: ActiveRIRPolicy, env: Any, model: AcousticModel,
     return out  # type: ignore[return-value]
 
 
+def _load_weights(policy: ActiveRIRPolicy, path: str) -> None:
+    """``--init-from``: a policy checkpoint's weights into ``policy`` (same architecture)."""
+    other, _ = load_policy(path)
+    if asdict(other.config) != asdict(policy.config):
+        diff = {k: (v, asdict(policy.config)[k]) for k, v in asdict(other.config).items()
+                if asdict(policy.config)[k] != v}
+        raise ValueError(f"--init-from {path}: its policy config differs from this run's "
+                         f"(field: (checkpoint, this run)) {diff}; train with --preset "
+                         f"{other.config.preset} or start from scratch")
+    policy.load_state_dict(other.state_dict())
+
+
+def _gather(obj: Any, info: DistInfo) -> list[Any]:
+    """Every rank's ``obj`` (on every rank), in rank order."""
+    if not info.distributed:
+        return [obj]
+    import torch.distributed as dist
+
+    out: list[Any] = [None] * info.world_size
+    dist.all_gather_object(out, obj)
+    return out
+
+
 def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     from activerir.env.environment import load_scenes
     from activerir.env.tables import build_env_tables
     from activerir.env.vector import ActiveAcousticSamplingVectorEnv
+    from activerir.training.bench import warm_frozen_features
+    from activerir.training.imitation import (
+        collect_teacher_rollout,
+        imitation_update,
+        make_teacher,
+    )
+    from activerir.training.resume import check_resume, observation_signature, pack, unpack
 
     info: DistInfo = init_distributed()
     if a.threads:
@@ -177,27 +225,55 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
         val_env = ActiveAcousticSamplingVectorEnv(
             a.val_episodes, config=cfg_env, acoustic_model=model,
             tables=build_env_tables(val_scenes, cfg_env))
+    teacher = make_teacher(a.imitate, env, model, seed=a.seed * 1000 + info.rank) \
+        if a.imitate else None
+
+    policy = ActiveRIRPolicy(PolicyConfig.preset_config(a.preset))
+    if policy.frozen is not None:
+        policy.load_frozen_encoders(_frozen_source(model, a.model))
+    if a.init_from:
+        _load_weights(policy, a.init_from)
+    policy.train()
+    opt = torch.optim.Adam(policy.trainable_parameters(), lr=ppo.lr, eps=ppo.eps)
+    run_sig = {"preset": a.preset, "reward": a.reward, "imitate": a.imitate,
+               "num_envs": a.num_envs, "reward_config": json.loads(json.dumps(
+                   asdict(cfg_env.reward))),
+               "observation": observation_signature(
+                   asdict(cfg_env), policy.input_space(env.single_observation_space))}
 
     update, best_val = 0, math.inf
     history: list[dict[str, float]] = []
-    if a.resume and last.exists():
-        policy, raw = load_policy(last)
-        policy.train()
-        opt = torch.optim.Adam(policy.parameters(), lr=ppo.lr, eps=ppo.eps)
-        opt.load_state_dict(raw["optimizer"])
+    imitation_log: list[dict[str, float]] = []
+    totals = {"steps": 0, "wall_s": 0.0, "runs": 0}
+    rank_state: dict[str, Any] | None = None
+    resume_path = a.resume_from or (str(last) if a.resume and last.exists() else "")
+    if resume_path:
+        saved, raw = load_policy(resume_path)
         extra = raw["extra"]
+        if "run" not in extra:
+            raise ValueError(f"{resume_path}: holds no training state to resume from (a "
+                             "published policy?); use --init-from for its weights")
+        check_resume(resume_path, extra["run"], run_sig)
+        if raw["optimizer"] is None:
+            raise ValueError(f"{resume_path}: has no optimizer state to resume from; use "
+                             "--init-from for its weights")
+        policy.load_state_dict(saved.state_dict())
+        opt.load_state_dict(raw["optimizer"])
         update, best_val = int(extra["update"]), float(extra["best_val"])
         history = list(extra.get("history", []))
-        set_rng_state(extra["rng"][str(info.rank)] if str(info.rank) in extra["rng"]
-                      else extra["rng"]["0"])
-    else:
-        policy = ActiveRIRPolicy(PolicyConfig.preset_config(a.preset))
-        opt = torch.optim.Adam(policy.parameters(), lr=ppo.lr, eps=ppo.eps)
+        totals = dict(extra.get("totals", totals))
+        ranks = extra.get("ranks", [])
+        if len(ranks) != info.world_size:
+            raise ValueError(f"{resume_path}: saved by {len(ranks)} processes, this run has "
+                             f"{info.world_size}; resume with the same number of processes")
+        rank_state = unpack(ranks[info.rank])
+    totals["runs"] = int(totals["runs"]) + 1
     if info.distributed:  # every process starts from rank 0's weights
         import torch.distributed as dist
 
         for p in policy.state_dict().values():
             dist.broadcast(p, 0)
+    warm_frozen_features(policy, env.tables)
 
     writer = None
     if info.is_main:
@@ -211,9 +287,38 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
 
         writer = SummaryWriter(str(out / "tb"))
 
+    buf = RolloutBuffer.for_policy(ppo.rollout_steps, a.num_envs, policy,
+                                   env.single_observation_space)
+    gen = torch.Generator().manual_seed(a.seed * 1000 + info.rank)
+    infos: dict[str, Any] | None = None
+    if rank_state is None:
+        obs, infos = env.reset(seed=(a.seed * 1000 + info.rank) * a.num_envs)
+        state = policy.initial_state(a.num_envs)
+        pending = np.zeros(a.num_envs, bool)  # awaiting the autoreset step
+    else:  # continue every episode where it stopped, with this rank's generators
+        set_rng_state(rank_state["rng"])
+        gen.set_state(torch.as_tensor(rank_state["gen"]))
+        obs = env.set_state(rank_state["env"])
+        state = torch.as_tensor(rank_state["gru"]).clone()
+        pending = np.asarray(rank_state["pending"], bool).copy()
+        if teacher is not None:  # a teacher's own maps are not saved: new episodes
+            obs, infos = env.reset(seed=(a.seed * 1000 + info.rank) * a.num_envs + update)
+            state = policy.initial_state(a.num_envs)
+            pending = np.zeros(a.num_envs, bool)
+    stats = EpisodeStats(a.num_envs)
+    t_start = t_ckpt = time.monotonic()
+    steps_done = 0
+
     def extra_state() -> dict[str, Any]:
+        """Run state for a checkpoint; collective (every rank calls it, rank 0 keeps it)."""
+        mine = pack({"rng": rng_state(), "gen": gen.get_state().numpy(),
+                     "env": env.get_state(), "gru": state.numpy(), "pending": pending})
+        ranks = _gather(mine, info)
+        wall = float(totals["wall_s"]) + time.monotonic() - t_start
         return {"update": update, "best_val": best_val, "history": history,
-                "rng": {"0": rng_state()}, "args": asdict(a), "env": asdict(cfg_env)}
+                "args": asdict(a), "env": asdict(cfg_env), "run": run_sig, "ranks": ranks,
+                "totals": {"steps": int(totals["steps"]) + steps_done, "wall_s": wall,
+                           "runs": int(totals["runs"])}}
 
     def validate() -> float:
         assert val_env is not None
@@ -241,34 +346,32 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
 
     bar = tqdm(total=a.updates, initial=update, desc="train-policy", unit="update",
                disable=not (a.progress and info.is_main))
-    buf = RolloutBuffer.for_space(ppo.rollout_steps, a.num_envs, env.single_observation_space,
-                                  policy.config.hidden)
-    gen = torch.Generator().manual_seed(a.seed * 1000 + info.rank + 7 * update)
-    obs, _ = env.reset(seed=(a.seed * 1000 + info.rank) * a.num_envs + update)
-    state = policy.initial_state(a.num_envs)
-    pending = np.zeros(a.num_envs, bool)  # awaiting the autoreset step
-    stats = EpisodeStats(a.num_envs)
 
     def on_step(rew: np.ndarray, valid: np.ndarray, trunc: np.ndarray,
-                infos: dict[str, Any]) -> None:
+                step_infos: dict[str, Any]) -> None:
         stats.add(rew, valid)
         if info.is_main:
             for i in np.flatnonzero(trunc):
-                stats.finish(i, samples=float(infos["context_count"][i]),
-                             explored_area=float(infos["explored_area"][i]))
+                stats.finish(i, samples=float(step_infos["context_count"][i]),
+                             explored_area=float(step_infos["explored_area"][i]))
 
-    t_start = t_ckpt = time.monotonic()
-    steps_done = 0
     try:
         while update < a.updates and not stop["flag"]:
             policy.train()
             t_roll = time.monotonic()
-            obs, state, pending = collect_rollout(env, policy, buf, obs, state, pending, gen,
-                                                  on_step)
-            last_value = bootstrap_value(policy, obs, state)
+            if teacher is not None:
+                obs, state, pending, infos = collect_teacher_rollout(
+                    env, policy, teacher, buf, obs, state, pending, infos, on_step)
+            else:
+                obs, state, pending = collect_rollout(env, policy, buf, obs, state, pending,
+                                                      gen, on_step)
             steps_done += ppo.rollout_steps * a.num_envs * info.world_size
             rollout_s = time.monotonic() - t_roll
-            losses = ppo_update(policy, opt, buf, last_value, ppo, info, generator=gen)
+            if teacher is not None:
+                losses = imitation_update(policy, opt, buf, ppo, info, generator=gen)
+            else:
+                last_value = bootstrap_value(policy, obs, state)
+                losses = ppo_update(policy, opt, buf, last_value, ppo, info, generator=gen)
             update += 1
             bar.update()
             if writer is not None:
@@ -280,23 +383,39 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                 writer.add_scalar("perf/rollout_s", rollout_s, update)
                 if "episode/return" in ep:
                     bar.set_postfix_str(f"return {ep['episode/return']:.1f}")
+            if teacher is not None:
+                imitation_log.append({"update": update, **losses})
             if info.is_main and val_env is not None and (
                     (a.val_every and update % a.val_every == 0) or update == a.updates):
                 v = validate()
                 if v < best_val:
                     best_val = v
-                    save_policy(best, policy, extra_state())
+                    save_policy(best, policy, {"update": update, "best_val": best_val,
+                                               "args": asdict(a), "env": asdict(cfg_env)})
                 bar.write(f"update {update}: val final STFT L1 {v * 1e3:.3f}e-3 "
                           f"(best {best_val * 1e3:.3f}e-3)")
             if a.max_minutes and time.monotonic() - t_start > 60 * a.max_minutes:
                 stop["flag"] = True
-            if info.is_main and time.monotonic() - t_ckpt > 60 * a.checkpoint_minutes:
-                save_policy(last, policy, extra_state(), opt)
+            # every rank takes part in a checkpoint (its state is gathered): rank 0 decides
+            due = torch.tensor([float(time.monotonic() - t_ckpt > 60 * a.checkpoint_minutes
+                                      or stop["flag"])])
+            stop_t = torch.tensor([float(stop["flag"])])
+            if info.distributed:
+                import torch.distributed as dist
+
+                dist.broadcast(due, 0)
+                dist.all_reduce(stop_t)
+                stop["flag"] = bool(stop_t.item())
+            if bool(due.item()) and update < a.updates and not stop["flag"]:
+                ex = extra_state()
+                if info.is_main:
+                    save_policy(last, policy, ex, opt)
                 t_ckpt = time.monotonic()
     finally:
         bar.close()
+        ex = extra_state()
         if info.is_main:
-            save_policy(last, policy, extra_state(), opt)
+            save_policy(last, policy, ex, opt)
         signal.signal(signal.SIGINT, old[0])
         signal.signal(signal.SIGTERM, old[1])
         if writer is not None:
@@ -304,10 +423,28 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
         cleanup(info)
     result = {"update": update, "best_val_final_error": best_val, "history": history,
               "stopped_early": update < a.updates,
-              "steps_per_s": steps_done / max(time.monotonic() - t_start, 1e-9)}
+              "steps_per_s": steps_done / max(time.monotonic() - t_start, 1e-9),
+              "this_run": {"steps": steps_done, "wall_s": time.monotonic() - t_start},
+              "totals": ex["totals"], "imitation": imitation_log}
     if info.is_main:
         write_json_atomic(out / "train_result.json", result)
     return result
+
+
+def _frozen_source(model: AcousticModel, spec: str) -> torch.nn.Module:
+    """The FS-RIR whose encoders a frozen-features policy copies: the reward renderer if it
+    is one, else the committed FS-RIR."""
+    from activerir.models.acoustic import FSRIRModel
+
+    if isinstance(model, FSRIRModel):
+        return model.model
+    from activerir.models.pretrained import default_weights
+
+    weights = default_weights()
+    if weights is None:
+        raise ValueError(f"a frozen-features policy copies an FS-RIR's encoders; --model "
+                         f"{spec!r} is not an FS-RIR and this checkout has no committed one")
+    return FSRIRModel.load(weights).model
 
 
 def cmd_train_policy(a: TrainPolicyArgs) -> int:

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from activerir.models.distributed import DistInfo
-from activerir.models.policy import OBS_KEYS, ActiveRIRPolicy
+from activerir.models.policy import ActiveRIRPolicy
 
 
 @dataclass(frozen=True)
@@ -99,19 +99,15 @@ class RolloutBuffer:
         self.state0 = torch.zeros(num_envs, hidden)
 
     @classmethod
-    def for_space(cls, steps: int, num_envs: int, space: Any, hidden: int) -> RolloutBuffer:
-        """A buffer for the policy's inputs in a single environment's ``Dict`` space."""
-        return cls(steps, num_envs, {k: (space[k].shape, space[k].dtype) for k in OBS_KEYS},
-                   hidden)
+    def for_policy(cls, steps: int, num_envs: int, policy: ActiveRIRPolicy, space: Any
+                   ) -> RolloutBuffer:
+        """A buffer for ``policy``'s inputs (:meth:`ActiveRIRPolicy.inputs`) from a single
+        environment's ``Dict`` space."""
+        return cls(steps, num_envs, policy.input_space(space), policy.config.hidden)
 
-    def put_obs(self, t: int, obs: dict[str, np.ndarray]) -> None:
+    def put_obs(self, t: int, inputs: dict[str, torch.Tensor]) -> None:
         for k in self.obs:
-            self.obs[k][t] = torch.as_tensor(obs[k])
-
-
-def obs_tensors(obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-    """The policy's inputs from a batched environment observation."""
-    return {k: torch.as_tensor(obs[k]) for k in OBS_KEYS}
+            self.obs[k][t] = inputs[k]
 
 
 def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
@@ -129,9 +125,9 @@ def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
     """
     buf.state0 = state.clone()
     for t in range(buf.steps):
-        o = obs_tensors(obs)
+        o = policy.inputs(obs)
         starts = o["time_left"][:, 0] >= 1.0
-        buf.put_obs(t, obs)
+        buf.put_obs(t, o)
         buf.starts[t] = starts
         action, logp, value, state = policy.act(o, state, starts, generator=generator)
         obs, rew, _, trunc, infos = env.step(action.numpy())
@@ -149,7 +145,7 @@ def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
 def bootstrap_value(policy: ActiveRIRPolicy, obs: dict[str, np.ndarray], state: torch.Tensor
                     ) -> torch.Tensor:
     """(B,) the critic's value of the observation after a rollout (GAE's last_value)."""
-    o = obs_tensors(obs)
+    o = policy.inputs(obs)
     with torch.no_grad():
         _, value, _ = policy({k: v[None] for k, v in o.items()}, state,
                              (o["time_left"][:, 0] >= 1.0)[None])
@@ -202,11 +198,12 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if info.distributed:
-                for p in policy.parameters():  # every rank reduces every tensor, in order
+                for p in policy.trainable_parameters():  # every rank reduces every tensor
                     if p.grad is None:  # e.g. the echo encoder when no echo was heard
                         p.grad = torch.zeros_like(p)
                     _all_reduce_mean(p.grad, info)
-            grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
+            grad_norm = torch.nn.utils.clip_grad_norm_(policy.trainable_parameters(),
+                                                       cfg.max_grad_norm)
             opt.step()
             with torch.no_grad():
                 clip_frac = ((((ratio - 1).abs() > cfg.clip).float() * m).sum() / n)
@@ -219,4 +216,4 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
 
 
 __all__ = ["PPOConfig", "RolloutBuffer", "bootstrap_value", "collect_rollout", "compute_gae",
-           "obs_tensors", "ppo_update"]
+           "ppo_update"]

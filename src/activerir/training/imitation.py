@@ -1,0 +1,188 @@
+"""Warm start by imitation (beyond the paper): behaviour cloning of a teacher, for
+``activerir train-policy --imitate TEACHER``; PPO then starts from it with ``--init-from``.
+
+The teacher acts in the training environments and the student (the policy, which sees only
+its observations) learns to give the teacher's actions the highest probability along the
+teacher's trajectories: the loss is the cross-entropy of the student's logits against the
+teacher's actions over the valid steps of a rollout (the autoreset step is left out, as in
+PPO). Teachers:
+
+- ``frontier``: :class:`~activerir.agents.frontier.FrontierAgent` (moves to the nearest
+  frontier of its own map, samples every T / N steps); observations only.
+- ``oracle``: frontier's motions, and samples where the reward renderer's error on the scene's
+  reward queries drops most (privileged: it reads the queries' low-noise ground truth and the
+  true poses). At a step with samples left it computes the gain of sampling here,
+  L(context) - L(context + this view); it samples when the gain is at least the mean gain it
+  has seen this episode (at least ``T / 2N`` steps after its last sample), or when it must to
+  spend its budget. One renderer call per episode and step: slower than PPO's rollouts.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from activerir.env.core import EpisodeBatch
+from activerir.env.rewards import query_errors
+from activerir.models.distributed import DistInfo
+from activerir.models.policy import ActiveRIRPolicy
+from activerir.training.ppo import PPOConfig, RolloutBuffer
+
+TEACHERS = ("frontier", "oracle")
+
+
+class OracleTeacher:
+    """Frontier motions; samples where the error on the reward queries drops most (privileged:
+    reads the vector env's episode state and the queries' ground truth)."""
+
+    def __init__(self, core: EpisodeBatch, model: Any, seed: int | None = None) -> None:
+        from activerir.agents.frontier import FrontierAgent
+
+        cfg = core.cfg
+        for st in core.tables.scenes:
+            renders = int(st.scene.meta.get("clean_renders", 0))
+            if renders < 1 or not np.isfinite(st.query_mag).all():
+                raise ValueError(
+                    f"teacher 'oracle' reads the low-noise ground truth of the reward queries "
+                    f"(eval_mag_a / eval_mag_b, clean_renders >= 1), which scene "
+                    f"{st.scene.scene_id} lacks (clean_renders = {renders}): rebuild the "
+                    "dataset with activerir build-data, or imitate 'frontier'")
+        if model is None:
+            raise ValueError("teacher 'oracle' needs the reward renderer (--model) to measure "
+                             "where the error drops")
+        self.core, self.model = core, model
+        self.frontier = FrontierAgent(cfg.time_budget, cfg.sample_budget, seed,
+                                      map_cell=cfg.map_cell, map_size=cfg.map_size)
+        b = core.num_envs
+        self.gain_sum, self.gain_n = np.zeros(b), np.zeros(b)
+        self.last_sample = np.full(b, -10**6)
+        self.min_gap = max(1, cfg.time_budget // (2 * cfg.sample_budget))
+
+    def _errors(self, row: int, extra_view: int) -> np.ndarray:
+        from activerir.env.acoustic_model import Queries
+
+        st = self.core.tables.scenes[self.core.scene[row]]
+        pred = self.model.predict(self.core.context_of(row, extra_view),
+                                  Queries(st.query_src, st.query_rcv))
+        return query_errors(np.asarray(pred, np.float32), st.query_mag)
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
+        motion = np.asarray(self.frontier.act(obs, info)) // 2
+        core, cfg = self.core, self.core.cfg
+        rows = np.arange(core.num_envs)
+        sample = np.zeros(core.num_envs, bool)
+        new = core.t == 0
+        self.gain_sum[new], self.gain_n[new], self.last_sample[new] = 0.0, 0.0, -10**6
+        for i in rows:
+            left = cfg.sample_budget - int(core.taken[i])
+            if left <= 0:
+                continue
+            t = int(core.t[i])
+            if core.taken[i] == 0:  # nothing to improve on yet: the first sample at once
+                sample[i] = True
+            elif t - self.last_sample[i] >= self.min_gap:
+                prev = core.errors[i]
+                gain = float(prev.mean() - self._errors(i, int(core.view[i])).mean()) \
+                    if prev is not None else 0.0
+                mean = self.gain_sum[i] / max(self.gain_n[i], 1.0)
+                self.gain_sum[i] += gain
+                self.gain_n[i] += 1
+                must = cfg.time_budget - t <= left * self.min_gap
+                sample[i] = must or (gain > 0 and gain >= mean)
+            if sample[i]:
+                self.last_sample[i] = t
+        return 2 * motion + sample
+
+
+def make_teacher(name: str, env: Any, model: Any, seed: int | None = None) -> Any:
+    """Teacher ``name`` (:data:`TEACHERS`) for vector env ``env``; ValueError naming the
+    known ones, or the ground truth a teacher needs and the dataset lacks."""
+    from activerir.agents.frontier import FrontierAgent
+
+    cfg = env.config
+    if name == "frontier":
+        return FrontierAgent(cfg.time_budget, cfg.sample_budget, seed, map_cell=cfg.map_cell,
+                             map_size=cfg.map_size)
+    if name == "oracle":
+        return OracleTeacher(env.core, model, seed)
+    raise ValueError(f"unknown teacher {name!r}; known: {', '.join(TEACHERS)}")
+
+
+def collect_teacher_rollout(env: Any, policy: ActiveRIRPolicy, teacher: Any, buf: RolloutBuffer,
+                            obs: dict[str, np.ndarray], state: torch.Tensor,
+                            pending: np.ndarray, infos: dict[str, Any] | None,
+                            on_step: Any = None,
+                            ) -> tuple[dict[str, np.ndarray], torch.Tensor, np.ndarray,
+                                       dict[str, Any] | None]:
+    """Fill ``buf`` with ``buf.steps`` steps of ``env`` with the teacher acting; the student's
+    inputs and GRU state follow the teacher's trajectory. Returns obs, state, pending, infos
+    to continue from (as :func:`~activerir.training.ppo.collect_rollout`)."""
+    buf.state0 = state.clone()
+    for t in range(buf.steps):
+        o = policy.inputs(obs)
+        starts = o["time_left"][:, 0] >= 1.0
+        buf.put_obs(t, o)
+        buf.starts[t] = starts
+        with torch.no_grad():
+            _, _, state = policy({k: v[None] for k, v in o.items()}, state, starts[None])
+        action = np.asarray(teacher.act(obs, infos), np.int64)
+        obs, rew, _, trunc, infos = env.step(action)
+        valid = ~pending
+        buf.actions[t] = torch.as_tensor(action)
+        buf.rewards[t] = torch.as_tensor(np.where(valid, rew, 0.0), dtype=torch.float32)
+        buf.valid[t] = torch.as_tensor(valid)
+        buf.dones[t] = torch.as_tensor(trunc | pending)
+        if on_step is not None:
+            on_step(rew, valid, trunc, infos)
+        pending = trunc.copy()
+    return obs, state, pending, infos
+
+
+def imitation_loss(policy: ActiveRIRPolicy, buf: RolloutBuffer, cols: torch.Tensor | None = None
+                   ) -> tuple[torch.Tensor, torch.Tensor]:
+    """(cross-entropy of the student's logits against the buffer's actions, accuracy of its
+    most likely action) over the valid steps of environments ``cols`` (default all)."""
+    cols = torch.arange(buf.num_envs) if cols is None else cols
+    obs = {k: v[:, cols] for k, v in buf.obs.items()}
+    logits, _, _ = policy(obs, buf.state0[cols], buf.starts[:, cols])  # (L, b, A)
+    m = buf.valid[:, cols].to(torch.float32)
+    n = m.sum().clamp(min=1)
+    ce = torch.nn.functional.cross_entropy(logits.flatten(0, 1), buf.actions[:, cols].flatten(),
+                                           reduction="none").view_as(m)
+    acc = ((logits.argmax(-1) == buf.actions[:, cols]).float() * m).sum() / n
+    return (ce * m).sum() / n, acc
+
+
+def imitation_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: RolloutBuffer,
+                     cfg: PPOConfig, info: DistInfo, generator: torch.Generator | None = None
+                     ) -> dict[str, float]:
+    """Behaviour-cloning epochs over one teacher rollout (minibatches by environment, as
+    PPO's); gradients averaged over DD-PPO ranks. Returns ``losses/imitation`` (mean
+    cross-entropy) and ``losses/imitation_accuracy``."""
+    from activerir.training.ppo import _all_reduce_mean
+
+    b = buf.num_envs
+    per = max(1, b // cfg.minibatches)
+    log: dict[str, list[float]] = {}
+    for _ in range(cfg.epochs):
+        order = torch.randperm(b, generator=generator)
+        for start in range(0, b, per):
+            loss, acc = imitation_loss(policy, buf, order[start: start + per])
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if info.distributed:
+                for p in policy.trainable_parameters():
+                    if p.grad is None:
+                        p.grad = torch.zeros_like(p)
+                    _all_reduce_mean(p.grad, info)
+            torch.nn.utils.clip_grad_norm_(policy.trainable_parameters(), cfg.max_grad_norm)
+            opt.step()
+            log.setdefault("losses/imitation", []).append(float(loss.detach()))
+            log.setdefault("losses/imitation_accuracy", []).append(float(acc))
+    return {k: float(np.mean(v)) for k, v in log.items()}
+
+
+__all__ = ["TEACHERS", "OracleTeacher", "collect_teacher_rollout", "imitation_loss",
+           "imitation_update", "make_teacher"]
