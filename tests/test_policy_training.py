@@ -1,0 +1,266 @@
+"""Issue 9: policy training that is fast, resumes exactly and warm-starts by imitation.
+
+Frozen-feature policies, the FS-RIR sub-pixel decoder, resume to the parameters of an
+uninterrupted run, the refusals of incompatible checkpoints, behaviour cloning of a teacher,
+and every Table II reward config on the real tiny dataset.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from activerir.models.policy import ActiveRIRPolicy, PolicyConfig, load_policy
+from activerir.training.policy import REWARDS, TrainPolicyArgs, train_policy
+
+
+def _args(tiny_root: Path, out: Path, **kw: object) -> TrainPolicyArgs:
+    base = dict(preset="tiny-fast", model="nearest", profile="tiny", root=str(tiny_root),
+                out=str(out), updates=3, num_envs=2, rollout_steps=4, time_budget=10,
+                sample_budget=3, val_every=0, val_episodes=0, threads=1, progress=False,
+                seed=3)
+    return TrainPolicyArgs(**{**base, **kw})  # type: ignore[arg-type]
+
+
+def _params(path: Path) -> dict[str, torch.Tensor]:
+    policy, _ = load_policy(path)
+    return policy.state_dict()
+
+
+# ------------------------------------------------------------------------------ fast path
+def test_subpixel_decoder_equals_the_transposed_convolutions() -> None:
+    from activerir.models import FSRIR, FSRIRConfig
+
+    torch.manual_seed(0)
+    model = FSRIR(FSRIRConfig.preset_config("cpu")).eval()
+    tokens = torch.randn(7, model.config.d_model)
+    with torch.enable_grad():
+        ref = model.spec_decoder(tokens).detach()  # the transposed convolutions (autograd)
+    with torch.no_grad():
+        fast = model.spec_decoder(tokens)  # the sub-pixel convolutions
+        for m in model.spec_decoder.ups:  # changed weights must not reuse stale ones
+            if isinstance(m, torch.nn.ConvTranspose2d):
+                m.weight.add_(torch.randn_like(m.weight))  # (GroupNorm: not a scale)
+        changed = model.spec_decoder(tokens)
+    with torch.enable_grad():
+        changed_ref = model.spec_decoder(tokens).detach()
+    assert torch.allclose(fast, ref, atol=1e-5)
+    assert torch.allclose(changed, changed_ref, atol=1e-5)
+    assert not torch.allclose(changed, ref, atol=1e-3)
+
+
+def test_frozen_features_are_the_renderers_and_stay_frozen(tiny_root, tmp_path) -> None:
+    from activerir.models.acoustic import FSRIRModel
+    from activerir.models.pretrained import default_weights
+
+    res = train_policy(_args(tiny_root, tmp_path / "run", updates=2))
+    assert res["update"] == 2
+    policy, _ = load_policy(tmp_path / "run" / "last.pt")
+    fsrir = FSRIRModel.load(default_weights()).model  # type: ignore[arg-type]
+    assert policy.frozen is not None
+    for name, t in fsrir.visual_enc.state_dict().items():
+        assert torch.equal(policy.frozen.visual.state_dict()[name], t), name
+    for name, t in fsrir.echo_enc.state_dict().items():
+        assert torch.equal(policy.frozen.echo.state_dict()[name], t), name
+    assert all(p.requires_grad for p in policy.trainable_parameters())
+    assert not any(p.requires_grad for p in policy.frozen.parameters())
+    # the cached features are the encoders' on the same frame
+    rng = np.random.default_rng(0)
+    rgb = rng.integers(0, 256, (3, 32, 32, 3), dtype=np.uint8)
+    depth = rng.random((3, 32, 32, 1)).astype(np.float32) * 3
+    from activerir.models.fsrir import prepare_images
+
+    with torch.no_grad():
+        fc = policy.frozen.fsrir_config
+        direct = policy.frozen.visual(prepare_images(rgb, depth[..., 0], fc.image_size,
+                                                     fc.max_depth))
+    assert torch.allclose(policy.frozen.views(rgb, depth), direct, atol=1e-6)
+    assert torch.allclose(policy.frozen.views(rgb[::-1], depth[::-1]), direct.flip(0),
+                          atol=1e-6)  # from the cache, in the caller's order
+
+
+def test_fast_policy_runs_as_a_rollout_agent(tiny_root, tmp_path) -> None:
+    from activerir.agents import make_agent
+    from activerir.env.environment import ActiveAcousticSamplingEnv
+
+    train_policy(_args(tiny_root, tmp_path / "run", updates=1))
+    env = ActiveAcousticSamplingEnv("test", "tiny", data_root=tiny_root, time_budget=10)
+    obs, info = env.reset(seed=0)
+    agent = make_agent(str(tmp_path / "run" / "last.pt"), env.config, seed=1)
+    for _ in range(10):
+        obs, _, _, trunc, info = env.step(agent.act(obs, info))
+    assert trunc
+
+
+# ------------------------------------------------------------------------------ resume
+def test_resume_continues_to_the_uninterrupted_runs_parameters(tiny_root, tmp_path) -> None:
+    """3 updates in one run against 1 + 2 in two: equal parameters, so a trainer that drops
+    the optimizer, the RNG or the episodes (restarts them) on --resume fails. Updates of 4
+    steps with T = 10 stop mid-episode."""
+    full = tmp_path / "full"
+    train_policy(_args(tiny_root, full, updates=3))
+    split = tmp_path / "split"
+    first = train_policy(_args(tiny_root, split, updates=1))
+    assert first["totals"]["steps"] == 8 and first["totals"]["runs"] == 1
+    snapshot = _params(split / "last.pt")
+    done = train_policy(_args(tiny_root, split, updates=3, resume=True))
+    assert done["update"] == 3
+    assert done["totals"]["steps"] == 24 and done["totals"]["runs"] == 2
+    assert done["totals"]["wall_s"] > first["totals"]["wall_s"]
+    a, b = _params(full / "last.pt"), _params(split / "last.pt")
+    assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a), \
+        max(float((a[k] - b[k]).abs().max()) for k in a)
+    assert not all(torch.equal(snapshot[k], b[k]) for k in a)  # it did train on
+    assert (split / "last.pt").stat().st_size <= 10 * 2**20
+    # --resume-from a copy elsewhere continues the same way
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "from.pt").write_bytes((full / "last.pt").read_bytes())
+    more = train_policy(_args(tiny_root, other, updates=4, resume_from=str(other / "from.pt")))
+    assert more["update"] == 4 and more["totals"]["runs"] == 2
+
+
+def test_resume_refuses_another_preset_reward_or_observation_space(tiny_root, tmp_path
+                                                                    ) -> None:
+    run = tmp_path / "run"
+    train_policy(_args(tiny_root, run, updates=1))
+    with pytest.raises(ValueError, match="policy preset: checkpoint 'tiny-fast', this run "
+                                         "'tiny'"):
+        train_policy(_args(tiny_root, run, preset="tiny", resume=True))
+    with pytest.raises(ValueError, match="reward: checkpoint 'activerir', this run "
+                                         "'exploration'"):
+        train_policy(_args(tiny_root, run, reward="exploration", resume=True))
+    with pytest.raises(ValueError, match="observation space: .*sample_budget: checkpoint 3, "
+                                         "this run 4"):
+        train_policy(_args(tiny_root, run, sample_budget=4, resume=True))
+    with pytest.raises(ValueError, match="teacher: checkpoint '', this run 'frontier'"):
+        train_policy(_args(tiny_root, run, imitate="frontier", resume=True))
+
+
+# ------------------------------------------------------------------------------ imitation
+def _teacher_env(tiny_root: Path, num_envs: int = 4):
+    from activerir.env.config import EnvConfig
+    from activerir.env.environment import load_scenes
+    from activerir.env.models import NearestEchoModel
+    from activerir.env.tables import build_env_tables
+    from activerir.env.vector import ActiveAcousticSamplingVectorEnv
+
+    cfg = EnvConfig(time_budget=12, sample_budget=3)
+    scenes = load_scenes("train", "tiny", tiny_root, None)
+    model = NearestEchoModel(spec_profile=scenes[0].spec_profile)
+    return ActiveAcousticSamplingVectorEnv(num_envs, config=cfg, acoustic_model=model,
+                                           tables=build_env_tables(scenes, cfg)), model
+
+
+def test_imitation_lowers_the_students_loss_toward_the_teachers_actions(tiny_root) -> None:
+    from activerir.models.distributed import DistInfo
+    from activerir.training.imitation import (
+        collect_teacher_rollout,
+        imitation_loss,
+        imitation_update,
+        make_teacher,
+    )
+    from activerir.training.ppo import PPOConfig, RolloutBuffer
+
+    torch.manual_seed(0)
+    env, model = _teacher_env(tiny_root)
+    policy = ActiveRIRPolicy(PolicyConfig.preset_config("tiny"))
+    teacher = make_teacher("frontier", env, model, seed=0)
+    cfg = PPOConfig(rollout_steps=13, epochs=2, minibatches=1)
+
+    def rollout(seed: int) -> RolloutBuffer:
+        buf = RolloutBuffer.for_policy(13, env.num_envs, policy, env.single_observation_space)
+        obs, infos = env.reset(seed=seed)
+        collect_teacher_rollout(env, policy, teacher, buf, obs, policy.initial_state(4),
+                                np.zeros(4, bool), infos)
+        return buf
+
+    held_out = rollout(1000)
+    with torch.no_grad():
+        before, _ = imitation_loss(policy, held_out)
+    opt = torch.optim.Adam(policy.trainable_parameters(), lr=3e-3)
+    for i in range(6):
+        imitation_update(policy, opt, rollout(i), cfg, DistInfo())
+    with torch.no_grad():
+        after, acc = imitation_loss(policy, held_out)
+    assert float(before) > 1.6  # near uniform over 6 actions (log 6 = 1.79)
+    assert float(after) < 0.8 * float(before), (float(before), float(after))
+    assert float(acc) > 0.4
+
+
+def test_oracle_teacher_samples_where_the_error_drops_and_needs_ground_truth(tiny_root
+                                                                            ) -> None:
+    from activerir.training.imitation import make_teacher
+
+    env, model = _teacher_env(tiny_root, num_envs=2)
+    teacher = make_teacher("oracle", env, model, seed=0)
+    obs, infos = env.reset(seed=0)
+    for _ in range(12):
+        obs, _, _, trunc, infos = env.step(teacher.act(obs, infos))
+    assert trunc.all() and (infos["context_count"] == 3).all()  # it spent its budget
+    with pytest.raises(ValueError, match="unknown teacher 'genius'; known: frontier, oracle"):
+        make_teacher("genius", env, model)
+    st = env.tables.scenes[0]
+    st.scene.meta["clean_renders"] = 0  # a dataset without the low-noise ground truth
+    try:
+        with pytest.raises(ValueError, match=f"teacher 'oracle' reads the low-noise ground "
+                                             f"truth .* scene {st.scene.scene_id} lacks"):
+            make_teacher("oracle", env, model)
+    finally:
+        st.scene.meta.pop("clean_renders")
+
+
+def test_imitate_then_init_from_then_ppo(tiny_root, tmp_path) -> None:
+    bc = train_policy(_args(tiny_root, tmp_path / "bc", preset="tiny", imitate="frontier",
+                            updates=3, rollout_steps=11))
+    losses = [r["losses/imitation"] for r in bc["imitation"]]
+    assert len(losses) == 3 and all(np.isfinite(losses))
+    ppo = train_policy(_args(tiny_root, tmp_path / "ppo", preset="tiny", updates=1,
+                             init_from=str(tmp_path / "bc" / "last.pt")))
+    assert ppo["update"] == 1
+    fresh = train_policy(_args(tiny_root, tmp_path / "fresh", preset="tiny", updates=1))
+    assert fresh["update"] == 1
+    a, b = _params(tmp_path / "ppo" / "last.pt"), _params(tmp_path / "fresh" / "last.pt")
+    assert not all(torch.allclose(a[k], b[k]) for k in a)  # the warm start was used
+    with pytest.raises(ValueError, match="--init-from .* policy config differs"):
+        train_policy(_args(tiny_root, tmp_path / "x", preset="tiny-fast",
+                           init_from=str(tmp_path / "bc" / "last.pt")))
+
+
+# ------------------------------------------------------------------------------ Table II
+@pytest.mark.parametrize("reward", sorted(REWARDS))
+def test_every_ablation_reward_config_weights_its_terms(reward: str, tiny_root, tmp_path
+                                                        ) -> None:
+    from activerir.env.environment import load_scenes
+    from activerir.env.models import NearestEchoModel
+    from activerir.env.tables import build_env_tables
+    from activerir.env.vector import ActiveAcousticSamplingVectorEnv
+
+    cfg = replace(TrainPolicyArgs(reward=reward, time_budget=8, sample_budget=4).env_config())
+    r = cfg.reward
+    on = {"acoustic": r.acoustic != 0, "coverage": r.coverage != 0, "novelty": r.novelty != 0}
+    expected = {"activerir": (1, 1, 1), "coverage": (0, 1, 0), "novelty": (0, 0, 1),
+                "exploration": (0, 1, 1), "coverage-acoustic": (1, 1, 0),
+                "novelty-acoustic": (1, 0, 1), "local": (1, 1, 1)}[reward]
+    assert tuple(int(v) for v in on.values()) == expected
+    assert r.scope == ("local" if reward == "local" else "global")
+    scenes = load_scenes("train", "tiny", tiny_root, None)
+    env = ActiveAcousticSamplingVectorEnv(
+        2, config=cfg, tables=build_env_tables(scenes, cfg),
+        acoustic_model=NearestEchoModel(spec_profile=scenes[0].spec_profile))
+    env.reset(seed=0)
+    for action in (1, 1, 0, 1, 2, 1, 0, 1):  # forward, sampling, turns
+        _, rew, _, _, info = env.step(np.full(2, action))
+        comp = info["reward_components"]
+        want = r.acoustic * comp["acoustic"] + r.coverage * comp["coverage"] + \
+            r.novelty * comp["novelty"]
+        assert np.allclose(rew, want)
+    args = TrainPolicyArgs(reward=reward, preset="tiny", model="nearest", profile="tiny",
+                           root=str(tiny_root), updates=1, num_envs=1, rollout_steps=3,
+                           time_budget=5, sample_budget=2, val_episodes=0, progress=False,
+                           threads=1, out=str(tmp_path / "run"))
+    assert train_policy(args)["update"] == 1
