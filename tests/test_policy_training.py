@@ -265,3 +265,42 @@ def test_every_ablation_reward_config_weights_its_terms(reward: str, tiny_root, 
                            time_budget=5, sample_budget=2, val_episodes=0, progress=False,
                            threads=1, out=str(tmp_path / "run"))
     assert train_policy(args)["update"] == 1
+
+
+# ------------------------------------------------------------------------------ reward batching
+def test_deferred_batched_rewards_equal_immediate_ones(tiny_root) -> None:
+    """A rollout whose acoustic rewards are computed at its end, batched over contexts with
+    the committed FS-RIR, gets the rewards of one renderer call per sample (autoresets and
+    episodes that continue into the next rollout included)."""
+    from activerir.env.config import EnvConfig, RewardConfig
+    from activerir.env.environment import load_scenes
+    from activerir.env.tables import build_env_tables
+    from activerir.env.vector import ActiveAcousticSamplingVectorEnv
+    from activerir.models.acoustic import FSRIRModel
+    from activerir.models.pretrained import default_weights
+    from activerir.training.ppo import RolloutBuffer, collect_rollout
+
+    scenes = load_scenes("train", "tiny", tiny_root, None)
+    for scope in ("global", "local"):
+        cfg = EnvConfig(time_budget=6, sample_budget=4, reward=RewardConfig(scope=scope))
+        tables = build_env_tables(scenes, cfg)
+        model = FSRIRModel.load(default_weights(), spec_profile=scenes[0].spec_profile)
+        policy = ActiveRIRPolicy(PolicyConfig.preset_config("tiny"))
+        rewards = []
+        for defer in (False, True):
+            env = ActiveAcousticSamplingVectorEnv(3, config=cfg, tables=tables,
+                                                  acoustic_model=model)
+            env.core.defer_acoustic = defer
+            obs, _ = env.reset(seed=4)
+            state, pending = policy.initial_state(3), np.zeros(3, bool)
+            gen = torch.Generator().manual_seed(0)
+            got = []
+            for _ in range(3):  # 15 steps: two autoresets, an episode across rollouts
+                buf = RolloutBuffer.for_policy(5, 3, policy, env.single_observation_space)
+                obs, state, pending = collect_rollout(env, policy, buf, obs, state, pending,
+                                                      gen)
+                got.append(buf.rewards.clone())
+            rewards.append(torch.cat(got))
+        assert torch.allclose(rewards[0], rewards[1], atol=1e-3, rtol=1e-4), \
+            (rewards[0] - rewards[1]).abs().max()
+        assert float(rewards[0].abs().sum()) > 0

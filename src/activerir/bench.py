@@ -25,6 +25,8 @@ class BenchArgs:
     seed: int = 0  # benchmark seed
     policy_preset: str = "fast"  # policy: the policy preset timed (fast, cpu, paper, tiny)
     policy_steps: int = 0  # policy: rollout steps per environment (0: one episode, T + 1)
+    policy_defer: bool = True  # policy: acoustic rewards batched at the rollout's end
+    policy_queries: int = 60  # policy: K, fixed queries of the acoustic reward
 
 
 def machine() -> dict[str, object]:
@@ -143,7 +145,8 @@ def cmd_bench(a: BenchArgs) -> int:
     elif a.target == "policy":
         from activerir.training.bench import bench_policy
 
-        result = bench_policy(preset=a.policy_preset, steps=a.policy_steps, seed=a.seed)
+        result = bench_policy(preset=a.policy_preset, steps=a.policy_steps, seed=a.seed,
+                              defer_rewards=a.policy_defer, reward_queries=a.policy_queries)
         result["machine"] = machine()
     else:
         raise SystemExit(f"unknown bench target {a.target!r}; expected sim, env, renderer or "

@@ -131,6 +131,11 @@ class EpisodeBatch:
         self.errors: list[np.ndarray | None] = [None] * b  # per-query errors of the context
         self.error_mean = np.full(b, np.nan)  # their mean L_t (NaN: no sample yet)
         self.started = np.zeros(b, bool)
+        self.serial = np.zeros(b, np.int64)  # episodes started in each row so far
+        self.calls = 0  # step() calls so far (deferred rewards name the call they belong to)
+        self.defer_acoustic = False
+        self._pending: list[tuple[int, int, int, np.ndarray, int | None]] = []
+        self._chain: dict[tuple[int, int], np.ndarray] = {}
 
     @property
     def node(self) -> np.ndarray:
@@ -176,6 +181,7 @@ class EpisodeBatch:
             self.errors[r] = None  # an empty context has no prediction yet
         self.error_mean[rows] = np.nan
         self.started[rows] = True
+        self.serial[rows] += 1
 
     # ------------------------------------------------------------------ step
     def step(self, rows: np.ndarray, actions: np.ndarray) -> np.ndarray:
@@ -226,7 +232,13 @@ class EpisodeBatch:
         comp[1] = coverage_reward(explored_prev * self.cell_area, explored * self.cell_area,
                                   self.cell_area)
         comp[2] = novelty_reward(visits)
-        if self.model is not None:
+        if self.model is not None and self.defer_acoustic:
+            if rcfg.final != 0.0:
+                raise ValueError("deferred acoustic rewards do not support the final-error "
+                                 "term (RewardConfig.final != 0); do not defer them")
+            for i in np.flatnonzero(can):
+                self._defer(int(rows[i]))
+        elif self.model is not None:
             for i in np.flatnonzero(can):
                 comp[0, i] = self._acoustic_gain(int(rows[i])) * rcfg.error_gain
             if rcfg.final != 0.0:
@@ -237,8 +249,63 @@ class EpisodeBatch:
                         err = tab.scenes[self.scene[r]].query_err0
                     comp[3, i] = -float(err.mean()) * rcfg.error_gain
         self.components[:, rows] = comp
+        self.calls += 1
         weights = np.array([rcfg.acoustic, rcfg.coverage, rcfg.novelty, rcfg.final])
         return weights @ comp
+
+    # ------------------------------------------------------------------ deferred rewards
+    def _defer(self, row: int) -> None:
+        """Record the sample just added to episode ``row`` for :meth:`flush_acoustic`."""
+        views = self.context[row, : self.taken[row]].copy()
+        local = None
+        if self.cfg.reward.scope == "local":
+            st = self.tables.scenes[self.scene[row]]
+            local = nearest_query(self.tables.view_xy[views[-1]], views[-1] % 4 * np.pi / 2,
+                                  st.query_rcv)
+        self._pending.append((self.calls, row, int(self.serial[row]), views, local))
+
+    def flush_acoustic(self) -> list[tuple[int, int, float]]:
+        """With ``defer_acoustic`` set, :meth:`step` leaves the acoustic reward out (0 in its
+        return and in ``components``) and records each sample; this computes them all at once
+        (in batches, with the model's ``errors_many`` when it has one) and returns
+        ``(call, row, weighted acoustic reward)`` per sample: the reward :meth:`step` call
+        number ``call`` (:attr:`calls` before it) would have added for episode row ``row``.
+
+        The rewards are those of immediate computation: each episode's samples are scored
+        in order, L_{t-1} being the error of its previous sample's context (none for its
+        first). The observations never depend on them, so a PPO rollout may defer its
+        rewards to its end. ``info["acoustic_error"]`` lags until the flush.
+        """
+        if not self._pending:
+            return []
+        assert self.model is not None, "deferred rewards come from the reward's model"
+        from activerir.env.acoustic_model import Queries
+
+        pending, self._pending = self._pending, []
+        contexts, queries, targets = [], [], []
+        for _, _, _, views, _ in pending:
+            sc = int(self.tables.node_scene[views[0] // 4])
+            st = self.tables.scenes[sc]
+            contexts.append(self._context_of_views(sc, views))
+            queries.append(Queries(st.query_src, st.query_rcv))
+            targets.append(st.query_mag)
+        if hasattr(self.model, "errors_many"):
+            errors = self.model.errors_many(contexts, queries, targets)
+        else:
+            errors = [query_errors(np.asarray(self.model.predict(c, q), np.float32), g)
+                      for c, q, g in zip(contexts, queries, targets, strict=True)]
+        rcfg = self.cfg.reward
+        out = []
+        for (call, row, serial, _, local), new in zip(pending, errors, strict=True):
+            prev = self._chain.get((row, serial))
+            self._chain[(row, serial)] = new
+            gain = 0.0 if prev is None else acoustic_reward(prev, new, rcfg.scope, local)
+            out.append((call, row, rcfg.acoustic * gain * rcfg.error_gain))
+        self._chain = {k: v for k, v in self._chain.items() if k[1] == self.serial[k[0]]}
+        for (row, _), err in self._chain.items():  # the running episodes' latest errors
+            self.errors[row] = err
+            self.error_mean[row] = err.mean()
+        return out
 
     def _acoustic_gain(self, row: int) -> float:
         """L_{t-1} - L_t for the sample just added to episode ``row`` (updates its errors)."""
@@ -268,6 +335,15 @@ class EpisodeBatch:
         pred = self.model.predict(self.context_of(row), Queries(st.query_src, st.query_rcv))
         return query_errors(np.asarray(pred, np.float32), st.query_mag)
 
+    def _context_of_views(self, scene_index: int, views: np.ndarray) -> Context:
+        """The context of global view ids ``views`` of scene ``scene_index`` (true poses)."""
+        scene = self.tables.scenes[scene_index].scene
+        local = views - 4 * self.tables.node_offset[scene_index]
+        n, k = local // 4, local % 4
+        poses = np.column_stack([scene.nodes[n], heading_theta(k)])
+        return Context(poses=poses, echo_mag=echo_magnitude(self.tables.echo_logmag[views]),
+                       rgb=scene.rgb[n, k], depth=scene.depth[n, k].astype(np.float32))
+
     def context_of(self, row: int, extra_view: int | None = None) -> Context:
         """Episode ``row``'s context for an acoustic model, in scene coordinates. Its poses are
         the true ones: the reward is the simulator's, which knows where each sample was taken
@@ -276,12 +352,7 @@ class EpisodeBatch:
         views = self.context[row, : self.taken[row]]
         if extra_view is not None:
             views = np.append(views, extra_view)
-        scene = self.tables.scenes[self.scene[row]].scene
-        local = views - 4 * self.tables.node_offset[self.scene[row]]
-        n, k = local // 4, local % 4
-        poses = np.column_stack([scene.nodes[n], heading_theta(k)])
-        return Context(poses=poses, echo_mag=echo_magnitude(self.tables.echo_logmag[views]),
-                       rgb=scene.rgb[n, k], depth=scene.depth[n, k].astype(np.float32))
+        return self._context_of_views(int(self.scene[row]), views)
 
     # ------------------------------------------------------------------ observation
     def pose_reading(self, rows: np.ndarray) -> np.ndarray:
@@ -323,7 +394,11 @@ class EpisodeBatch:
         episodes exactly after :meth:`load_state_dict` (training that resumes mid-episode)."""
         out: dict[str, Any] = {k: v.copy() for k, v in vars(self).items()
                                if isinstance(v, np.ndarray)}
+        if self._pending:
+            raise RuntimeError("deferred acoustic rewards are pending: flush_acoustic() "
+                               "before saving the episodes' state")
         out["errors"] = [None if e is None else e.copy() for e in self.errors]
+        out["calls"] = self.calls
         return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -337,6 +412,9 @@ class EpisodeBatch:
                                      "environments")
                 setattr(self, k, new.astype(v.dtype, copy=True))
         self.errors = [None if e is None else np.asarray(e).copy() for e in state["errors"]]
+        self.calls = int(state["calls"])
+        self._chain = {(r, int(self.serial[r])): e for r, e in enumerate(self.errors)
+                       if e is not None}
 
     # ------------------------------------------------------------------ info
     def _context_arrays(self, row: int) -> dict[str, np.ndarray]:

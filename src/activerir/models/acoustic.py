@@ -184,6 +184,81 @@ class FSRIRModel:
             return torch.exp_(pred[0]).numpy()  # (K, 2, F, T) float32
 
 
+    def _sample_features(self, context: Context) -> dict[str, torch.Tensor]:
+        """(C, feat) CNN features per modality, cached per distinct sample (its frames'
+        bytes): the views and echoes of a scene are a fixed table, so a batch of contexts
+        that share samples encodes each once."""
+        cfg = self.model.config
+        cache = self.__dict__.setdefault("_by_sample", {})
+        keys = []
+        for i in range(len(context)):
+            h = hashlib.blake2b(digest_size=16)
+            for a in self._sample(context, i)[1:]:  # echo, rgb, depth: not the pose
+                h.update(np.ascontiguousarray(a).tobytes())
+            keys.append(h.digest())
+        todo = [i for i, k in enumerate(keys) if k not in cache]
+        todo = [i for n, i in enumerate(todo) if keys[i] not in {keys[j] for j in todo[:n]}]
+        if todo:
+            echo = log_mag(torch.as_tensor(np.asarray(context.echo_mag[todo], np.float32)))
+            rgbd = None
+            if cfg.use_visual:
+                rgbd = prepare_images(np.asarray(context.rgb[todo]), context.depth[todo],
+                                      cfg.image_size, cfg.max_depth)
+            feats = self.model.encode_features(rgbd, echo)
+            for j, i in enumerate(todo):
+                cache[keys[i]] = {m: f[j] for m, f in feats.items()}
+        return {m: torch.stack([cache[k][m] for k in keys]) for m in cache[keys[0]]}
+
+    def errors_many(self, contexts: list[Context], queries: list[Queries],
+                    targets: list[np.ndarray], chunk: int = 16) -> list[np.ndarray]:
+        """(K,) STFT L1 per query for each context against its target magnitudes (K, 2, F, T)
+        (:func:`~activerir.env.rewards.query_errors` of :meth:`predict`, up to rounding),
+        ``chunk`` contexts per batched forward pass: what a rollout's deferred acoustic
+        rewards need, at a fraction of the cost of one call per context."""
+        cfg = self.model.config
+        out: list[np.ndarray] = []
+        with torch.inference_mode():
+            for s in range(0, len(contexts), chunk):
+                ctxs, qs = contexts[s: s + chunk], queries[s: s + chunk]
+                gts = targets[s: s + chunk]
+                for c, q in zip(ctxs, qs, strict=True):
+                    _check_profile_shape(c, self.spec_profile)
+                    check_inside(q, self.bounds)
+                if len({len(q) for q in qs}) != 1:  # unequal query counts: one at a time
+                    out += [np.abs(self.predict(c, q) - g, dtype=np.float32).mean(
+                        axis=(-3, -2, -1), dtype=np.float64) for c, q, g in zip(ctxs, qs, gts,
+                                                                                  strict=True)]
+                    continue
+                b, c_max = len(ctxs), max(len(c) for c in ctxs)
+                pose = torch.zeros(b, c_max, 3)
+                mask = torch.zeros(b, c_max, dtype=torch.bool)
+                per = [self._sample_features(c) for c in ctxs]
+                feats = {m: torch.cat([f[m] for f in per]) for m in per[0]}  # mask order
+                for i, c in enumerate(ctxs):
+                    pose[i, : len(c)] = torch.as_tensor(c.poses, dtype=torch.float32)
+                    mask[i, : len(c)] = True
+                memory, pad = self.model.encode_context(None, None, pose, mask, features=feats)
+                q_src = torch.as_tensor(np.stack([q.src for q in qs]), dtype=torch.float32)
+                q_rcv = torch.as_tensor(np.stack([q.rcv for q in qs]), dtype=torch.float32)
+                sight = None
+                if cfg.context_sight:
+                    h, w = np.asarray(ctxs[0].depth).shape[-2:]
+                    depth = torch.zeros(b, c_max, h, w)
+                    for i, c in enumerate(ctxs):
+                        depth[i, : len(c)] = torch.as_tensor(np.asarray(c.depth, np.float32))
+                    if (h, w) != (cfg.image_size, cfg.image_size):  # as prepare_images
+                        depth = torch.nn.functional.interpolate(
+                            depth.view(b * c_max, 1, h, w), size=(cfg.image_size,) * 2,
+                            mode="area").view(b, c_max, cfg.image_size, cfg.image_size)
+                    scan = horizon_scan(depth, cfg.max_depth)  # (B, C, W)
+                    sight = self.model.query_sight(pose, scan, mask, q_src, q_rcv)
+                pred = self.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight)
+                gt = torch.as_tensor(np.stack(gts), dtype=torch.float32)  # (B, K, 2, F, T)
+                err = (pred.exp_() - gt).abs_().flatten(2).mean(-1, dtype=torch.float64)
+                out += list(err.numpy())  # (K,) each
+        return out
+
+
 class NAFContextModel:
     """A NAF fitted on each context's echoes (source = receiver = the sample's pose).
 

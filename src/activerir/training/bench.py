@@ -103,8 +103,11 @@ def warm_frozen_features(policy: ActiveRIRPolicy, tables: Any) -> float:
 
 
 def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, threads: int = 2,
-                 seed: int = 0) -> dict[str, object]:
-    """Speeds of policy training (see the module docstring); ``steps`` 0: one episode."""
+                 seed: int = 0, defer_rewards: bool = True, reward_queries: int = 60
+                 ) -> dict[str, object]:
+    """Speeds of policy training (see the module docstring); ``steps`` 0: one episode;
+    ``defer_rewards``: the acoustic rewards batched at the rollout's end, as train-policy's
+    ``--defer-rewards``; ``reward_queries``: K of the acoustic reward."""
     from activerir.env.bench import bench_data
     from activerir.env.config import EnvConfig
     from activerir.env.environment import observation_space
@@ -116,7 +119,9 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
     torch.set_num_threads(threads)
     try:
         scenes, data = bench_data(log=lambda m: print(m, file=sys.stderr))
-        cfg = EnvConfig()
+        from activerir.env.config import RewardConfig
+
+        cfg = EnvConfig(reward=RewardConfig(num_queries=reward_queries))
         steps = steps or cfg.time_budget + 1
         tables = build_env_tables(scenes, cfg)
         torch.manual_seed(seed)
@@ -124,6 +129,8 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
         ppo = PPOConfig(rollout_steps=steps)
         opt = torch.optim.Adam(policy.trainable_parameters(), lr=ppo.lr, eps=ppo.eps)
         out: dict[str, object] = {"data": data, "preset": preset, "num_envs": num_envs,
+                                  "defer_rewards": defer_rewards,
+                                  "reward_queries": reward_queries,
                                   "rollout_steps": steps, "threads": threads,
                                   "policy_params": sum(p.numel() for p in
                                                        policy.trainable_parameters()),
@@ -147,6 +154,7 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
             timed = None if model is None else TimedModel(model)
             env = ActiveAcousticSamplingVectorEnv(num_envs, config=cfg, tables=tables,
                                                   acoustic_model=timed)  # type: ignore[arg-type]
+            env.core.defer_acoustic = defer_rewards
             secs, policy_s = _rollout(env, policy, buf, seed)
             n = steps * num_envs
             out[f"rollout_steps_per_s_{name}"] = n / secs

@@ -23,7 +23,9 @@ steps, wall time and runs of every run that continued it.
 Beyond the paper: ``--imitate TEACHER`` trains the policy by behaviour cloning of a teacher
 instead of PPO (:mod:`activerir.training.imitation`), and ``--init-from CKPT`` starts PPO from
 such a checkpoint's weights. ``--preset fast`` reads frozen FS-RIR features of its views and
-echoes (:mod:`activerir.models.policy`), for throughput.
+echoes (:mod:`activerir.models.policy`), for throughput. With ``--defer-rewards`` (default)
+the acoustic rewards of a rollout are computed at its end in batched renderer calls (the same
+rewards; TensorBoard's ``episode/return`` then leaves the acoustic term out).
 
 Several processes: ``torchrun --nproc-per-node P -m activerir train-policy ...`` (DD-PPO:
 each process steps its own environments, gradients are averaged).
@@ -102,6 +104,7 @@ class TrainPolicyArgs:
     init_from: str = ""  # start from this policy checkpoint's weights (e.g. an --imitate run)
     imitate: str = ""  # behaviour cloning of a teacher (frontier, oracle) instead of PPO
     reward_queries: int = 60  # K, fixed queries per scene of the acoustic reward (paper: 60)
+    defer_rewards: bool = True  # compute a rollout's acoustic rewards at its end, batched
     threads: int = 0  # torch threads (0: torch's default)
     progress: bool = True  # show a progress bar
 
@@ -227,6 +230,9 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
             tables=build_env_tables(val_scenes, cfg_env))
     teacher = make_teacher(a.imitate, env, model, seed=a.seed * 1000 + info.rank) \
         if a.imitate else None
+    # the same rewards, computed in batches at the end of each rollout (EpisodeBatch.
+    # flush_acoustic); the final-error term needs them at once
+    env.core.defer_acoustic = a.defer_rewards and teacher is None and cfg_env.reward.final == 0
 
     policy = ActiveRIRPolicy(PolicyConfig.preset_config(a.preset))
     if policy.frozen is not None:
@@ -311,6 +317,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
 
     def extra_state() -> dict[str, Any]:
         """Run state for a checkpoint; collective (every rank calls it, rank 0 keeps it)."""
+        env.core.flush_acoustic()  # pending only after an error inside a rollout
         mine = pack({"rng": rng_state(), "gen": gen.get_state().numpy(),
                      "env": env.get_state(), "gru": state.numpy(), "pending": pending})
         ranks = _gather(mine, info)

@@ -120,10 +120,14 @@ def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
 
     ``obs`` is the current observation, ``state`` the GRU state, ``pending`` (B,) which
     environments await their autoreset step (invalid: left out of the loss). ``on_step``
-    gets each step's rewards, validity, truncations and infos. Returns the new obs, state and
-    pending, to continue from.
+    gets each step's rewards, validity, truncations and infos (without the acoustic term when
+    the environment defers it: ``env.core.defer_acoustic``; the buffer gets it at the end).
+    Returns the new obs, state and pending, to continue from.
     """
     buf.state0 = state.clone()
+    core = getattr(env, "core", None)
+    deferred = bool(getattr(core, "defer_acoustic", False))
+    first_call = core.calls if deferred else 0  # type: ignore[union-attr]
     for t in range(buf.steps):
         o = policy.inputs(obs)
         starts = o["time_left"][:, 0] >= 1.0
@@ -139,6 +143,9 @@ def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
         if on_step is not None:
             on_step(rew, valid, trunc, infos)
         pending = trunc.copy()
+    if deferred:  # the acoustic rewards of the whole rollout, in batches (see EpisodeBatch)
+        for call, row, r in core.flush_acoustic():  # type: ignore[union-attr]
+            buf.rewards[call - first_call, row] += r
     return obs, state, pending
 
 
