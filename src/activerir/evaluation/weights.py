@@ -12,6 +12,7 @@ import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from activerir.io import atomic_path, write_json_atomic
 from activerir.models.pretrained import DEFAULT_WEIGHTS, default_weights
@@ -148,7 +149,9 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
                          f"{', '.join(report['agents'])}); run eval-agents with "
                          f"--agents all,{ckpt}")
     out = Path(a.out)
-    save_policy(out, policy, raw["extra"])
+    # not the training state (every rank's episodes): the published file is for acting
+    extra = {k: v for k, v in raw["extra"].items() if k != "ranks"}
+    save_policy(out, policy, extra)
     size = _checked_size(out, ckpt)
     args = raw["extra"].get("args", run_cfg.get("args", {}))
     command = "activerir train-policy " + " ".join(
@@ -163,6 +166,7 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
             "reward_model": run_cfg.get("reward_model"),
             "best_val_final_error": raw["extra"].get("best_val"),
             "history": raw["extra"].get("history", []),
+            "compute": raw["extra"].get("totals"),
             "evaluation": {"report": a.eval_json, "agent": label, "scores": scores,
                            "episodes": len(report["agents"][label]["episodes"]),
                            "split": report["args"]["split"], "renderer": report["model"]},
@@ -173,6 +177,7 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
              f"- trained with: `{command}`",
              f"- {card['update']} PPO updates, reward renderer {card['reward_model']}, best "
              f"validation final STFT L1 {card['best_val_final_error']}",
+             *([_compute_line(card["compute"])] if card["compute"] else []),
              f"- {size / 2**20:.1f} MiB", *([f"- {a.note}"] if a.note else []), "",
              f"## Scores ({n} {card['evaluation']['split']} episodes per agent, "
              f"`{a.eval_json}`)", "",
@@ -186,6 +191,17 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
     with atomic_path(out.with_suffix(".card.md"), suffix=".md") as tmp:
         Path(tmp).write_text("\n".join(lines) + "\n")
     return card
+
+
+def _compute_line(totals: dict[str, Any]) -> str:
+    """The card's line on a policy's training compute (all runs that continued it)."""
+    line = (f"- total compute: {totals['steps']:,} environment steps, "
+            f"{totals['wall_s'] / 3600:.2f} h wall over {totals['runs']} run(s)")
+    warm = totals.get("init_from")
+    if warm:
+        line += (f", after a warm start from `{warm['checkpoint']}` ({warm['steps']:,} steps, "
+                 f"{warm['wall_s'] / 3600:.2f} h)")
+    return line
 
 
 def cmd_publish_policy(a: PublishPolicyArgs) -> int:

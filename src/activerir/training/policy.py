@@ -174,9 +174,10 @@ def run_policy_episodes(policy: ActiveRIRPolicy, env: Any, model: AcousticModel,
     return out  # type: ignore[return-value]
 
 
-def _load_weights(policy: ActiveRIRPolicy, path: str) -> None:
-    """``--init-from``: a policy checkpoint's weights into ``policy`` (same architecture)."""
-    other, _ = load_policy(path)
+def _load_weights(policy: ActiveRIRPolicy, path: str) -> dict[str, Any]:
+    """``--init-from``: a policy checkpoint's weights into ``policy`` (same architecture);
+    returns the checkpoint's compute totals (empty if it has none)."""
+    other, raw = load_policy(path)
     if asdict(other.config) != asdict(policy.config):
         diff = {k: (v, asdict(policy.config)[k]) for k, v in asdict(other.config).items()
                 if asdict(policy.config)[k] != v}
@@ -184,6 +185,7 @@ def _load_weights(policy: ActiveRIRPolicy, path: str) -> None:
                          f"(field: (checkpoint, this run)) {diff}; train with --preset "
                          f"{other.config.preset} or start from scratch")
     policy.load_state_dict(other.state_dict())
+    return dict(raw["extra"].get("totals", {}))
 
 
 def _gather(obj: Any, info: DistInfo) -> list[Any]:
@@ -237,8 +239,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     policy = ActiveRIRPolicy(PolicyConfig.preset_config(a.preset))
     if policy.frozen is not None:
         policy.load_frozen_encoders(_frozen_source(model, a.model))
-    if a.init_from:
-        _load_weights(policy, a.init_from)
+    warm_totals = _load_weights(policy, a.init_from) if a.init_from else {}
     policy.train()
     opt = torch.optim.Adam(policy.trainable_parameters(), lr=ppo.lr, eps=ppo.eps)
     run_sig = {"preset": a.preset, "reward": a.reward, "imitate": a.imitate,
@@ -274,6 +275,8 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                              f"{info.world_size}; resume with the same number of processes")
         rank_state = unpack(ranks[info.rank])
     totals["runs"] = int(totals["runs"]) + 1
+    if warm_totals:  # the compute of the run this one started from (e.g. the imitation)
+        totals["init_from"] = {"checkpoint": a.init_from, **warm_totals}
     if info.distributed:  # every process starts from rank 0's weights
         import torch.distributed as dist
 
@@ -315,17 +318,20 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     t_start = t_ckpt = time.monotonic()
     steps_done = 0
 
+    def run_totals() -> dict[str, Any]:
+        """Steps, wall time and runs of every run that continued this one, up to now."""
+        return {**totals, "steps": int(totals["steps"]) + steps_done,
+                "wall_s": float(totals["wall_s"]) + time.monotonic() - t_start}
+
     def extra_state() -> dict[str, Any]:
         """Run state for a checkpoint; collective (every rank calls it, rank 0 keeps it)."""
         env.core.flush_acoustic()  # pending only after an error inside a rollout
         mine = pack({"rng": rng_state(), "gen": gen.get_state().numpy(),
                      "env": env.get_state(), "gru": state.numpy(), "pending": pending})
         ranks = _gather(mine, info)
-        wall = float(totals["wall_s"]) + time.monotonic() - t_start
         return {"update": update, "best_val": best_val, "history": history,
                 "args": asdict(a), "env": asdict(cfg_env), "run": run_sig, "ranks": ranks,
-                "totals": {"steps": int(totals["steps"]) + steps_done, "wall_s": wall,
-                           "runs": int(totals["runs"])}}
+                "totals": run_totals()}
 
     def validate() -> float:
         assert val_env is not None
@@ -398,7 +404,9 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                 if v < best_val:
                     best_val = v
                     save_policy(best, policy, {"update": update, "best_val": best_val,
-                                               "args": asdict(a), "env": asdict(cfg_env)})
+                                               "history": history, "args": asdict(a),
+                                               "env": asdict(cfg_env), "run": run_sig,
+                                               "totals": run_totals()})
                 bar.write(f"update {update}: val final STFT L1 {v * 1e3:.3f}e-3 "
                           f"(best {best_val * 1e3:.3f}e-3)")
             if a.max_minutes and time.monotonic() - t_start > 60 * a.max_minutes:
