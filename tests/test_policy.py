@@ -273,10 +273,15 @@ def test_policy_benchmark_reports_rates(tiny_root, monkeypatch) -> None:
 
     monkeypatch.setenv("ACTIVERIR_DATA_ROOT", str(tiny_root))
     monkeypatch.setenv("ACTIVERIR_DATA_PROFILE", "tiny")
-    r = bench_policy(preset="tiny", num_envs=2, steps=4, threads=1)
+    r = bench_policy(preset="tiny-fast", num_envs=2, steps=4, threads=1)
     assert r["rollout_steps_per_s_nearest"] > 0 and r["update_ms"] > 0
     assert r["train_steps_per_s"] > 0 and r["matmul512_ms"] > 0
     assert r["train_reward_model"] == "fsrir"  # the committed weights are in the repo
+    prof = r["profile"]
+    assert set(prof) == {"policy_ms_per_step", "renderer_ms_per_step", "env_ms_per_step",
+                         "renderer_calls_per_step", "renderer_ms_per_call",
+                         "update_ms_per_step"}
+    assert prof["renderer_calls_per_step"] > 0 and prof["renderer_ms_per_step"] > 0
 
 
 def test_publish_policy_writes_weights_and_a_card(policy_run, tiny_root, tmp_path) -> None:
@@ -298,6 +303,8 @@ def test_publish_policy_writes_weights_and_a_card(policy_run, tiny_root, tmp_pat
 
     assert set(card["evaluation"]["scores"]) == {"random", agent_label(ckpt)}
     assert "(this policy)" in (tmp_path / "w" / "policy-tiny.card.md").read_text()
+    assert card["compute"]["runs"] == 1 and card["compute"]["steps"] > 0
+    assert "total compute:" in (tmp_path / "w" / "policy-tiny.card.md").read_text()
     policy, raw = load_policy(tmp_path / "w" / "policy-tiny.pt")
     assert raw["optimizer"] is None and policy.config.preset == "tiny"
     other = tmp_path / "other.pt"  # a policy the report did not evaluate
