@@ -162,19 +162,19 @@ class FrozenFeatures(nn.Module):
         self.dim = cfg.enc_widths[-1]
         self._cache: dict[str, dict[bytes, torch.Tensor]] = {"visual": {}, "echo": {}}
 
-    def load_from(self, fsrir: nn.Module) -> None:
+    def load_from(self, fsrir: Any) -> None:
         """Copy the encoders of a trained FS-RIR (its config must be of this preset's
         architecture); clears the cache."""
-        cfg = fsrir.config  # type: ignore[attr-defined]
+        cfg = fsrir.config
         mine = self.fsrir_config
         if (cfg.enc_widths, cfg.enc_blocks, cfg.enc_stem_kernel, cfg.norm) != (
                 mine.enc_widths, mine.enc_blocks, mine.enc_stem_kernel, mine.norm) \
-                or fsrir.visual_enc is None:  # type: ignore[attr-defined]
+                or fsrir.visual_enc is None:
             raise ValueError(f"the frozen features need FS-RIR preset {mine.preset!r}'s "
                              f"encoders; this renderer is preset {cfg.preset!r} with encoders "
                              f"{cfg.enc_widths} (visual input: {cfg.use_visual})")
-        self.visual.load_state_dict(fsrir.visual_enc.state_dict())  # type: ignore[attr-defined]
-        self.echo.load_state_dict(fsrir.echo_enc.state_dict())  # type: ignore[attr-defined]
+        self.visual.load_state_dict(fsrir.visual_enc.state_dict())
+        self.echo.load_state_dict(fsrir.echo_enc.state_dict())
         self.clear_cache()
 
     def clear_cache(self) -> None:

@@ -84,7 +84,7 @@ class OracleTeacher:
                 sample[i] = True
             elif t - self.last_sample[i] >= self.min_gap:
                 prev = core.errors[i]
-                gain = float(prev.mean() - self._errors(i, int(core.view[i])).mean()) \
+                gain = float(prev.mean() - self._errors(int(i), int(core.view[i])).mean()) \
                     if prev is not None else 0.0
                 mean = self.gain_sum[i] / max(self.gain_n[i], 1.0)
                 self.gain_sum[i] += gain

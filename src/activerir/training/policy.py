@@ -251,7 +251,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     update, best_val = 0, math.inf
     history: list[dict[str, float]] = []
     imitation_log: list[dict[str, float]] = []
-    totals = {"steps": 0, "wall_s": 0.0, "runs": 0}
+    totals: dict[str, Any] = {"steps": 0, "wall_s": 0.0, "runs": 0}
     rank_state: dict[str, Any] | None = None
     resume_path = a.resume_from or (str(last) if a.resume and last.exists() else "")
     if resume_path:
