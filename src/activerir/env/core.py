@@ -399,10 +399,16 @@ class EpisodeBatch:
                                "before saving the episodes' state")
         out["errors"] = [None if e is None else e.copy() for e in self.errors]
         out["calls"] = self.calls
+        # each map cell's four channel bytes are 0 or 255: one bit each, a quarter the size
+        chans = self.grid.view(np.uint8).reshape(*self.grid.shape, 4) != 0  # (B, G, 4)
+        out["grid"] = (chans * np.array([1, 2, 4, 8], np.uint8)).sum(-1).astype(np.uint8)
         return out
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restore :meth:`state_dict`'s arrays (same tables, config and number of episodes)."""
+        bits = np.asarray(state["grid"], np.uint8)[..., None] & np.array([1, 2, 4, 8], np.uint8)
+        state = {**state, "grid": np.ascontiguousarray(
+            np.where(bits != 0, 255, 0).astype(np.uint8)).view(np.uint32)[..., 0]}
         for k, v in vars(self).items():
             if isinstance(v, np.ndarray):
                 new = np.asarray(state[k])
