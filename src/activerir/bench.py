@@ -27,6 +27,7 @@ class BenchArgs:
     policy_steps: int = 0  # policy: rollout steps per environment (0: one episode, T + 1)
     policy_defer: bool = True  # policy: acoustic rewards batched at the rollout's end
     policy_queries: int = 60  # policy: K, fixed queries of the acoustic reward
+    policy_threads: int = 2  # policy: torch threads (the target is for 2 cores)
 
 
 def machine() -> dict[str, object]:
@@ -146,7 +147,8 @@ def cmd_bench(a: BenchArgs) -> int:
         from activerir.training.bench import bench_policy
 
         result = bench_policy(preset=a.policy_preset, steps=a.policy_steps, seed=a.seed,
-                              defer_rewards=a.policy_defer, reward_queries=a.policy_queries)
+                              defer_rewards=a.policy_defer, reward_queries=a.policy_queries,
+                              threads=a.policy_threads)
         result["machine"] = machine()
     else:
         raise SystemExit(f"unknown bench target {a.target!r}; expected sim, env, renderer or "
