@@ -102,12 +102,13 @@ def test_resume_continues_to_the_uninterrupted_runs_parameters(tiny_root, tmp_pa
     the optimizer, the RNG or the episodes (restarts them) on --resume fails. Updates of 4
     steps with T = 10 stop mid-episode."""
     full = tmp_path / "full"
-    train_policy(_args(tiny_root, full, updates=3))
+    # deferred rewards: an episode's error chain must also survive the checkpoint
+    train_policy(_args(tiny_root, full, updates=3, defer_rewards=True))
     split = tmp_path / "split"
-    first = train_policy(_args(tiny_root, split, updates=1))
+    first = train_policy(_args(tiny_root, split, updates=1, defer_rewards=True))
     assert first["totals"]["steps"] == 8 and first["totals"]["runs"] == 1
     snapshot = _params(split / "last.pt")
-    done = train_policy(_args(tiny_root, split, updates=3, resume=True))
+    done = train_policy(_args(tiny_root, split, updates=3, resume=True, defer_rewards=True))
     assert done["update"] == 3
     assert done["totals"]["steps"] == 24 and done["totals"]["runs"] == 2
     assert done["totals"]["wall_s"] > first["totals"]["wall_s"]
@@ -120,7 +121,8 @@ def test_resume_continues_to_the_uninterrupted_runs_parameters(tiny_root, tmp_pa
     other = tmp_path / "other"
     other.mkdir()
     (other / "from.pt").write_bytes((full / "last.pt").read_bytes())
-    more = train_policy(_args(tiny_root, other, updates=4, resume_from=str(other / "from.pt")))
+    more = train_policy(_args(tiny_root, other, updates=4, resume_from=str(other / "from.pt"),
+                              defer_rewards=True))
     assert more["update"] == 4 and more["totals"]["runs"] == 2
 
 

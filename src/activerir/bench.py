@@ -25,7 +25,7 @@ class BenchArgs:
     seed: int = 0  # benchmark seed
     policy_preset: str = "fast"  # policy: the policy preset timed (fast, cpu, paper, tiny)
     policy_steps: int = 0  # policy: rollout steps per environment (0: one episode, T + 1)
-    policy_defer: bool = True  # policy: acoustic rewards batched at the rollout's end
+    policy_defer: bool = False  # policy: acoustic rewards batched at the rollout's end
     policy_queries: int = 60  # policy: K, fixed queries of the acoustic reward
     policy_threads: int = 2  # policy: torch threads (the target is for 2 cores)
 

@@ -103,7 +103,7 @@ def warm_frozen_features(policy: ActiveRIRPolicy, tables: Any) -> float:
 
 
 def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, threads: int = 2,
-                 seed: int = 0, defer_rewards: bool = True, reward_queries: int = 60
+                 seed: int = 0, defer_rewards: bool = False, reward_queries: int = 60
                  ) -> dict[str, object]:
     """Speeds of policy training (see the module docstring); ``steps`` 0: one episode;
     ``defer_rewards``: the acoustic rewards batched at the rollout's end, as train-policy's

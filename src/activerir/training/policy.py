@@ -23,8 +23,8 @@ steps, wall time and runs of every run that continued it.
 Beyond the paper: ``--imitate TEACHER`` trains the policy by behaviour cloning of a teacher
 instead of PPO (:mod:`activerir.training.imitation`), and ``--init-from CKPT`` starts PPO from
 such a checkpoint's weights. ``--preset fast`` reads frozen FS-RIR features of its views and
-echoes (:mod:`activerir.models.policy`), for throughput. With ``--defer-rewards`` (default)
-the acoustic rewards of a rollout are computed at its end in batched renderer calls (the same
+echoes (:mod:`activerir.models.policy`), for throughput. With ``--defer-rewards`` the
+acoustic rewards of a rollout are computed at its end in batched renderer calls (the same
 rewards; TensorBoard's ``episode/return`` then leaves the acoustic term out).
 
 Several processes: ``torchrun --nproc-per-node P -m activerir train-policy ...`` (DD-PPO:
@@ -104,7 +104,7 @@ class TrainPolicyArgs:
     init_from: str = ""  # start from this policy checkpoint's weights (e.g. an --imitate run)
     imitate: str = ""  # behaviour cloning of a teacher (frontier, oracle) instead of PPO
     reward_queries: int = 60  # K, fixed queries per scene of the acoustic reward (paper: 60)
-    defer_rewards: bool = True  # compute a rollout's acoustic rewards at its end, batched
+    defer_rewards: bool = False  # compute a rollout's acoustic rewards at its end, batched
     threads: int = 0  # torch threads (0: torch's default)
     progress: bool = True  # show a progress bar
 
