@@ -233,8 +233,9 @@ class SpecDecoder(nn.Module):
     def _ups_subpixel(self, h: torch.Tensor) -> torch.Tensor:
         """``self.ups(h)`` computed with each transposed convolution (kernel 4, stride 2,
         padding 1) as a 3x3 convolution to 4 C_out channels and a x2 pixel shuffle: the same
-        sums (up to rounding), and faster on CPUs, whose oneDNN transposed convolutions are
-        slow at these sizes (1.2 to 1.5x for the cpu preset's, one thread, BENCHMARKS.md)."""
+        sums (up to rounding); on CPUs oneDNN's transposed convolutions are slow at these
+        sizes (1.2 to 1.5x on the upsampling alone at one thread; no visible gain on a whole
+        prediction on a loaded machine: BENCHMARKS.md, issue 9)."""
         weights = iter(self._subpixel_weights())
         for m in self.ups:
             if isinstance(m, nn.ConvTranspose2d):
