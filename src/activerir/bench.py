@@ -23,6 +23,11 @@ class BenchArgs:
     scenes: int = 12  # sim: default scenes timed for scene_generate_s
     root: str = "data"  # sim: dataset root whose stored build timings give scene_build_s
     seed: int = 0  # benchmark seed
+    policy_preset: str = "fast"  # policy: the policy preset timed (fast, cpu, paper, tiny)
+    policy_steps: int = 0  # policy: rollout steps per environment (0: one episode, T + 1)
+    policy_defer: bool = False  # policy: acoustic rewards batched at the rollout's end
+    policy_queries: int = 60  # policy: K, fixed queries of the acoustic reward
+    policy_threads: int = 2  # policy: torch threads (the target is for 2 cores)
 
 
 def machine() -> dict[str, object]:
@@ -141,7 +146,9 @@ def cmd_bench(a: BenchArgs) -> int:
     elif a.target == "policy":
         from activerir.training.bench import bench_policy
 
-        result = bench_policy()
+        result = bench_policy(preset=a.policy_preset, steps=a.policy_steps, seed=a.seed,
+                              defer_rewards=a.policy_defer, reward_queries=a.policy_queries,
+                              threads=a.policy_threads)
         result["machine"] = machine()
     else:
         raise SystemExit(f"unknown bench target {a.target!r}; expected sim, env, renderer or "

@@ -22,7 +22,7 @@ import numpy as np
 import torch
 
 from activerir.models.distributed import DistInfo
-from activerir.models.policy import OBS_KEYS, ActiveRIRPolicy
+from activerir.models.policy import ActiveRIRPolicy
 
 
 @dataclass(frozen=True)
@@ -99,19 +99,15 @@ class RolloutBuffer:
         self.state0 = torch.zeros(num_envs, hidden)
 
     @classmethod
-    def for_space(cls, steps: int, num_envs: int, space: Any, hidden: int) -> RolloutBuffer:
-        """A buffer for the policy's inputs in a single environment's ``Dict`` space."""
-        return cls(steps, num_envs, {k: (space[k].shape, space[k].dtype) for k in OBS_KEYS},
-                   hidden)
+    def for_policy(cls, steps: int, num_envs: int, policy: ActiveRIRPolicy, space: Any
+                   ) -> RolloutBuffer:
+        """A buffer for ``policy``'s inputs (:meth:`ActiveRIRPolicy.inputs`) from a single
+        environment's ``Dict`` space."""
+        return cls(steps, num_envs, policy.input_space(space), policy.config.hidden)
 
-    def put_obs(self, t: int, obs: dict[str, np.ndarray]) -> None:
+    def put_obs(self, t: int, inputs: dict[str, torch.Tensor]) -> None:
         for k in self.obs:
-            self.obs[k][t] = torch.as_tensor(obs[k])
-
-
-def obs_tensors(obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-    """The policy's inputs from a batched environment observation."""
-    return {k: torch.as_tensor(obs[k]) for k in OBS_KEYS}
+            self.obs[k][t] = inputs[k]
 
 
 def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
@@ -124,14 +120,18 @@ def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
 
     ``obs`` is the current observation, ``state`` the GRU state, ``pending`` (B,) which
     environments await their autoreset step (invalid: left out of the loss). ``on_step``
-    gets each step's rewards, validity, truncations and infos. Returns the new obs, state and
-    pending, to continue from.
+    gets each step's rewards, validity, truncations and infos (without the acoustic term when
+    the environment defers it: ``env.core.defer_acoustic``; the buffer gets it at the end).
+    Returns the new obs, state and pending, to continue from.
     """
     buf.state0 = state.clone()
+    core = getattr(env, "core", None)
+    deferred = bool(getattr(core, "defer_acoustic", False))
+    first_call = core.calls if deferred else 0  # type: ignore[union-attr]
     for t in range(buf.steps):
-        o = obs_tensors(obs)
+        o = policy.inputs(obs)
         starts = o["time_left"][:, 0] >= 1.0
-        buf.put_obs(t, obs)
+        buf.put_obs(t, o)
         buf.starts[t] = starts
         action, logp, value, state = policy.act(o, state, starts, generator=generator)
         obs, rew, _, trunc, infos = env.step(action.numpy())
@@ -143,13 +143,16 @@ def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
         if on_step is not None:
             on_step(rew, valid, trunc, infos)
         pending = trunc.copy()
+    if deferred:  # the acoustic rewards of the whole rollout, in batches (see EpisodeBatch)
+        for call, row, r in core.flush_acoustic():  # type: ignore[union-attr]
+            buf.rewards[call - first_call, row] += r
     return obs, state, pending
 
 
 def bootstrap_value(policy: ActiveRIRPolicy, obs: dict[str, np.ndarray], state: torch.Tensor
                     ) -> torch.Tensor:
     """(B,) the critic's value of the observation after a rollout (GAE's last_value)."""
-    o = obs_tensors(obs)
+    o = policy.inputs(obs)
     with torch.no_grad():
         _, value, _ = policy({k: v[None] for k, v in o.items()}, state,
                              (o["time_left"][:, 0] >= 1.0)[None])
@@ -202,11 +205,12 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
             opt.zero_grad(set_to_none=True)
             loss.backward()
             if info.distributed:
-                for p in policy.parameters():  # every rank reduces every tensor, in order
+                for p in policy.trainable_parameters():  # every rank reduces every tensor
                     if p.grad is None:  # e.g. the echo encoder when no echo was heard
                         p.grad = torch.zeros_like(p)
                     _all_reduce_mean(p.grad, info)
-            grad_norm = torch.nn.utils.clip_grad_norm_(policy.parameters(), cfg.max_grad_norm)
+            grad_norm = torch.nn.utils.clip_grad_norm_(policy.trainable_parameters(),
+                                                       cfg.max_grad_norm)
             opt.step()
             with torch.no_grad():
                 clip_frac = ((((ratio - 1).abs() > cfg.clip).float() * m).sum() / n)
@@ -219,4 +223,4 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
 
 
 __all__ = ["PPOConfig", "RolloutBuffer", "bootstrap_value", "collect_rollout", "compute_gae",
-           "obs_tensors", "ppo_update"]
+           "ppo_update"]
