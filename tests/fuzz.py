@@ -139,10 +139,7 @@ def _quiet():
 # ---------------------------------------------------------------------------- CLI
 #: (command, field) pairs not fuzzed: bugs found by this fuzzer in code owned elsewhere,
 #: reported and left to their owners (printed with every CLI run so they are not forgotten).
-KNOWN_FAILURES: dict[tuple[str, str], str] = {
-    ("train-policy", "threads"): "a --threads below 1 reaches torch.set_num_threads "
-                                 "(RuntimeError) in training/policy.py",
-}
+KNOWN_FAILURES: dict[tuple[str, str], str] = {}
 
 
 class _Timeout(BaseException):

@@ -306,3 +306,13 @@ def test_deferred_batched_rewards_equal_immediate_ones(tiny_root) -> None:
         assert torch.allclose(rewards[0], rewards[1], atol=1e-3, rtol=1e-4), \
             (rewards[0] - rewards[1]).abs().max()
         assert float(rewards[0].abs().sum()) > 0
+
+
+def test_regression_negative_threads_is_a_message_not_a_traceback() -> None:
+    """``train-policy --threads 0`` was fine but a negative count reached
+    ``torch.set_num_threads`` (RuntimeError traceback; a fuzzer's known failure)."""
+    from activerir.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["train-policy", "--threads", "-1", "--profile", "tiny"])
+    assert "--threads -1" in str(exc.value.code)
