@@ -89,19 +89,6 @@ def _rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer, seed: int
     return time.perf_counter() - t0, timed.seconds
 
 
-def warm_frozen_features(policy: ActiveRIRPolicy, tables: Any) -> float:
-    """Encode every view and echo of ``tables`` into a frozen-features policy's cache (what
-    train-policy does at its start); seconds taken (0 for a policy with learned encoders)."""
-    if policy.frozen is None:
-        return 0.0
-    t0 = time.perf_counter()
-    for s in range(0, len(tables.rgb), 256):
-        sl = slice(s, s + 256)
-        policy.frozen.views(tables.rgb[sl], tables.depth[sl])
-        policy.frozen.echoes(tables.echo_logmag[sl])
-    return time.perf_counter() - t0
-
-
 def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, threads: int = 2,
                  seed: int = 0, defer_rewards: bool = False, reward_queries: int = 60
                  ) -> dict[str, object]:
@@ -146,6 +133,8 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
                 raise ValueError(f"policy preset {preset!r} reads the committed FS-RIR's "
                                  "encoders, and this checkout has none")
             policy.load_frozen_encoders(models["fsrir"].model)  # type: ignore[attr-defined]
+        from activerir.training.policy import warm_frozen_features
+
         out["frozen_warm_s"] = warm_frozen_features(policy, tables)
         buf = RolloutBuffer.for_policy(steps, num_envs, policy,
                                        observation_space(tables, cfg))
@@ -191,4 +180,4 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
         torch.set_num_threads(old)
 
 
-__all__ = ["bench_policy", "warm_frozen_features"]
+__all__ = ["bench_policy"]

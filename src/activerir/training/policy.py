@@ -203,7 +203,6 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     from activerir.env.environment import load_scenes
     from activerir.env.tables import build_env_tables
     from activerir.env.vector import ActiveAcousticSamplingVectorEnv
-    from activerir.training.bench import warm_frozen_features
     from activerir.training.imitation import (
         collect_teacher_rollout,
         imitation_update,
@@ -462,6 +461,19 @@ def _frozen_source(model: AcousticModel, spec: str) -> torch.nn.Module:
         raise ValueError(f"a frozen-features policy copies an FS-RIR's encoders; --model "
                          f"{spec!r} is not an FS-RIR and this checkout has no committed one")
     return FSRIRModel.load(weights).model
+
+
+def warm_frozen_features(policy: ActiveRIRPolicy, tables: Any) -> float:
+    """Encode every view and echo of ``tables`` into a frozen-features policy's cache (what
+    train-policy does at its start); seconds taken (0 for a policy with learned encoders)."""
+    if policy.frozen is None:
+        return 0.0
+    t0 = time.perf_counter()
+    for s in range(0, len(tables.rgb), 256):
+        sl = slice(s, s + 256)
+        policy.frozen.views(tables.rgb[sl], tables.depth[sl])
+        policy.frozen.echoes(tables.echo_logmag[sl])
+    return time.perf_counter() - t0
 
 
 def cmd_train_policy(a: TrainPolicyArgs) -> int:
