@@ -107,7 +107,7 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     )
     from activerir.evaluation.renderer_eval import EvalSettings, evaluate, model_factory
 
-    a = _resolved(a)
+    given, a = a, _resolved(a)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -154,7 +154,7 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     }
     results["seconds"] = time.perf_counter() - t0
     write_json_atomic(out / "results.json", results)
-    text = _readme(results, agents_table(report), paired_table(report), a)
+    text = _readme(results, agents_table(report), paired_table(report), a, given)
     write_text_atomic(out / "README.md", text)
     results["files"] = [str(p) for p in (out / "README.md", fig4,
                                          out / "fig3_error_vs_step.png")]
@@ -242,9 +242,27 @@ def _claims(r: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
     return rows
 
 
-def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs) -> str:
+def _changed_flags(a: ReproduceArgs) -> str:
+    """The command-line flags that differ from the defaults (as given, before --quick)."""
+    default = ReproduceArgs()
+    flags = []
+    for k, v in asdict(a).items():
+        if k in ("progress",) or v == getattr(default, k):
+            continue
+        name = "--" + k.replace("_", "-")
+        if isinstance(v, bool):
+            flags.append(name if v else "--no-" + k.replace("_", "-"))
+        elif isinstance(v, tuple):
+            flags.append(f"{name} {','.join(str(x) for x in v)}")
+        else:
+            flags.append(f"{name} {v}")
+    return "".join(" " + f for f in flags)
+
+
+def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,
+            given: ReproduceArgs) -> str:
     yes = {True: "holds", False: "**does not hold**", None: "n/a"}
-    cmd = "activerir reproduce" + (" --quick" if a.quick else "") + f" --out {a.out}"
+    cmd = "activerir reproduce" + _changed_flags(given)
     lines = [f"# ActiveRIR reproduced on our scenes ({a.profile} profile, {a.split} split)", "",
              f"Regenerate with `{cmd}` ({r['seconds'] / 60:.1f} min on this machine). Every "
              "number below was measured by that command, except the headroom ratios, which "
