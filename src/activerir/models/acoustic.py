@@ -252,7 +252,8 @@ class FSRIRModel:
                             mode="area").view(b, c_max, cfg.image_size, cfg.image_size)
                     scan = horizon_scan(depth, cfg.max_depth)  # (B, C, W)
                     sight = self.model.query_sight(pose, scan, mask, q_src, q_rcv)
-                pred = self.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight)
+                pred = self.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight,
+                                                 pose)
                 gt = torch.as_tensor(np.stack(gts), dtype=torch.float32)  # (B, K, 2, F, T)
                 err = (pred.exp_() - gt).abs_().flatten(2).mean(-1, dtype=torch.float64)
                 out += list(err.numpy())  # (K,) each
