@@ -130,3 +130,25 @@ def test_sb3_ppo_runs_2048_steps(tiny_root):
     assert result["policy"] == "MultiInputActorCriticPolicy"
     assert result["observation_keys"] == ["depth", "echo", "map", "pose", "rgb",
                                           "samples_left", "time_left"]
+
+
+def test_regression_frontier_map_dilated_incrementally_equals_the_whole_map(tiny_data, tables):
+    """The frontier agent re-dilated its whole 576 x 576 map every step (26 ms of a 40 ms
+    step on the cpu scenes); it now re-dilates only the window around newly seen obstacles.
+    The kept map must equal a full dilation at every step of an episode."""
+    from scipy import ndimage
+
+    env = ActiveAcousticSamplingEnv(scenes=tiny_data["test"], profile="tiny",
+                                    tables=tables["test"], time_budget=40, reward=NO_ACOUSTIC)
+    agent = make_agent("frontier", env.config, seed=0)
+    obs, info = env.reset(seed=0)
+    checked = 0
+    for _ in range(40):
+        obs, _, _, truncated, info = env.step(agent.act(obs, info))
+        m = agent._maps[0]
+        full = ndimage.binary_dilation(m.occupied, iterations=agent.clearance)
+        assert np.array_equal(m.blocked_cells, full)
+        checked += int(m.occupied.any())
+        if truncated:
+            break
+    assert checked > 10  # obstacles were seen, so the check compared something

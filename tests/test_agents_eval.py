@@ -56,3 +56,16 @@ def test_bad_agent_names_are_refused(tiny_root, tmp_path) -> None:
         evaluate_agents(_args(tiny_root, agents="smart"), progress=False)
     with pytest.raises(ValueError, match="no such policy checkpoint"):
         evaluate_agents(_args(tiny_root, agents=str(tmp_path / "p.pt")), progress=False)
+
+
+def test_privileged_oracle_follows_frontier_and_reads_the_ground_truth(tiny_root) -> None:
+    """``oracle`` (the imitation teacher as an eval agent) moves as frontier does and only
+    chooses when to sample, from the renderer's error on the reward queries."""
+    rep = evaluate_agents(_args(tiny_root, agents="frontier,oracle", time_budget=30,
+                                sample_budget=4), progress=False)
+    front, orac = (rep["agents"][k]["episodes"] for k in ("frontier", "oracle"))
+    for f, o in zip(front, orac):
+        assert o["explored_area"] == f["explored_area"] and o["samples"] == 4
+    assert [e["curve"] for e in front] != [e["curve"] for e in orac]
+    with pytest.raises(ValueError, match="agent 'oracl'"):
+        evaluate_agents(_args(tiny_root, agents="oracl"), progress=False)

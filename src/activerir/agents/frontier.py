@@ -39,6 +39,7 @@ _STEPS = np.array([[1, 0], [0, 1], [-1, 0], [0, -1]])
 class _EpisodeMap:
     known: np.ndarray  # (G, G) bool: explored cells
     occupied: np.ndarray  # (G, G) bool
+    blocked_cells: np.ndarray  # (G, G) bool: occupied dilated by the agent's radius
     visited: set[tuple[int, int]] = field(default_factory=set)  # lattice (col, row)
     blocked: set[tuple[int, int, int]] = field(default_factory=set)  # (col, row, heading)
 
@@ -84,7 +85,8 @@ class FrontierAgent(Agent):
 
     def _new_map(self) -> _EpisodeMap:
         g = self.grid
-        return _EpisodeMap(np.zeros((g, g), bool), np.zeros((g, g), bool))
+        return _EpisodeMap(np.zeros((g, g), bool), np.zeros((g, g), bool),
+                           np.zeros((g, g), bool))
 
     # ------------------------------------------------------------------ acting
     def motions(self, obs: dict[str, np.ndarray], collided: np.ndarray) -> np.ndarray:
@@ -120,7 +122,20 @@ class FrontierAgent(Agent):
         explored = (crop[..., 1] > 0) & ok
         occupied = (crop[..., 0] > 0) & ok
         m.known[rows[explored], cols[explored]] = True
-        m.occupied[rows[occupied], cols[occupied]] = True
+        r_occ, c_occ = rows[occupied], cols[occupied]
+        if not len(r_occ):
+            return
+        m.occupied[r_occ, c_occ] = True
+        # Dilation is local (a cell is blocked iff an occupied cell lies within `clearance`
+        # cross-steps), so only the window around the new cells changes: re-dilating it alone
+        # equals dilating the whole map, at a fraction of the cost (26 ms a step on the whole).
+        cl, g = self.clearance, self.grid
+        r0, r1 = max(int(r_occ.min()) - cl, 0), min(int(r_occ.max()) + cl + 1, g)
+        c0, c1 = max(int(c_occ.min()) - cl, 0), min(int(c_occ.max()) + cl + 1, g)
+        R0, R1, C0, C1 = max(r0 - cl, 0), min(r1 + cl, g), max(c0 - cl, 0), min(c1 + cl, g)
+        win = ndimage.binary_dilation(m.occupied[R0:R1, C0:C1], iterations=cl) if cl else \
+            m.occupied[R0:R1, C0:C1]
+        m.blocked_cells[r0:r1, c0:c1] = win[r0 - R0: r1 - R0, c0 - C0: c1 - C0]
 
     # ------------------------------------------------------------------ planning
     def _lattice(self, m: _EpisodeMap) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -128,7 +143,7 @@ class FrontierAgent(Agent):
         arrays indexed [row, col] of lattice nodes."""
         n, b = self.n_lat, self.block
         centres = self.pad + np.arange(n) * b + b // 2
-        blocked = ndimage.binary_dilation(m.occupied, iterations=self.clearance)
+        blocked = m.blocked_cells
         free = m.known[np.ix_(centres, centres)] & ~blocked[np.ix_(centres, centres)]
         for cx, cy in m.visited:
             if abs(cx) <= self.lat and abs(cy) <= self.lat:

@@ -37,7 +37,7 @@ REPORT_FORMAT_VERSION = 1
 class EvalAgentsArgs:
     """activerir eval-agents"""
 
-    agents: str = "all"  # baselines (all = every one) and policy .pt files, comma-separated
+    agents: str = "all"  # baselines (all = every one), policy .pt files and oracle (privileged), comma-separated
     split: str = "test"  # split whose scenes the episodes run on
     episodes_per_scene: int = 4  # seeded episodes per scene
     model: str = "default"  # renderer: default (committed FS-RIR), nearest, or a .pt
@@ -48,6 +48,34 @@ class EvalAgentsArgs:
     seed: int = 0  # seed of the first episode
     num_scenes: int | None = None  # only the first N scenes of the split
     out: str = "results/agents_test"  # writes OUT.json, OUT.md and OUT.png
+
+
+ORACLE = "oracle"
+"""Agent name of the privileged reference: frontier's motions, samples where the renderer's
+error on the reward queries drops most, reading their ground truth (the imitation teacher of
+:mod:`activerir.training.imitation`). Not a baseline of the paper: an upper reference for
+what choosing *when* to sample along frontier's path is worth."""
+
+
+class _PrivilegedOracle:
+    """The imitation teacher ``oracle`` acting in a single environment."""
+
+    def __init__(self, env: ActiveAcousticSamplingEnv, model: AcousticModel, seed: int) -> None:
+        from activerir.training.imitation import OracleTeacher
+
+        self.teacher = OracleTeacher(env.core, model, seed)
+
+    def act(self, obs: dict[str, Any], info: dict[str, Any] | None = None) -> int:
+        batched = {k: np.asarray(v)[None] for k, v in obs.items()}
+        return int(np.asarray(self.teacher.act(batched, info)).reshape(-1)[0])
+
+
+def expand_eval_agents(spec: str) -> list[str]:
+    """:func:`~activerir.agents.expand_agents` plus the privileged :data:`ORACLE`."""
+    items = spec.split(",")
+    rest = ",".join(i for i in items if i != ORACLE)
+    names = expand_agents(rest) if rest else []
+    return names + [ORACLE] * (ORACLE in items)
 
 
 def prefix_errors(context: Context, model: AcousticModel, queries: Queries,
@@ -67,7 +95,8 @@ def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int
                       scene_id: str, model: AcousticModel) -> dict[str, Any]:
     """One seeded episode; its return, samples, explored area, collisions and error curve
     (``curve[t]``: the error after t steps, t = 0..T)."""
-    agent = make_agent(agent_name, env.config, seed=seed)
+    agent = (_PrivilegedOracle(env, model, seed) if agent_name == ORACLE
+             else make_agent(agent_name, env.config, seed=seed))
     obs, info = env.reset(seed=seed, options={"scene_id": scene_id})
     ret, collisions, truncated = 0.0, 0, False
     while not truncated:
@@ -93,7 +122,7 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
     from activerir.env.tables import build_env_tables
     from activerir.models.acoustic import acoustic_model_from_spec
 
-    names = expand_agents(a.agents)
+    names = expand_eval_agents(a.agents)
     if a.episodes_per_scene < 1:
         raise ValueError(f"episodes_per_scene={a.episodes_per_scene}: expected at least 1")
     scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
