@@ -64,7 +64,7 @@ def test_privileged_oracle_follows_frontier_and_reads_the_ground_truth(tiny_root
     rep = evaluate_agents(_args(tiny_root, agents="frontier,oracle", time_budget=30,
                                 sample_budget=4), progress=False)
     front, orac = (rep["agents"][k]["episodes"] for k in ("frontier", "oracle"))
-    for f, o in zip(front, orac):
+    for f, o in zip(front, orac, strict=True):
         assert o["explored_area"] == f["explored_area"] and o["samples"] == 4
     assert [e["curve"] for e in front] != [e["curve"] for e in orac]
     with pytest.raises(ValueError, match="agent 'oracl'"):

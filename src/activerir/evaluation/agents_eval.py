@@ -37,7 +37,7 @@ REPORT_FORMAT_VERSION = 1
 class EvalAgentsArgs:
     """activerir eval-agents"""
 
-    agents: str = "all"  # baselines (all = every one), policy .pt files and oracle (privileged), comma-separated
+    agents: str = "all"  # baselines (all: every one), policy .pt files, oracle; comma-separated
     split: str = "test"  # split whose scenes the episodes run on
     episodes_per_scene: int = 4  # seeded episodes per scene
     model: str = "default"  # renderer: default (committed FS-RIR), nearest, or a .pt
