@@ -9,6 +9,7 @@ import pytest
 
 from activerir.cli import main
 from activerir.evaluation.agents_eval import EvalAgentsArgs, evaluate_agents
+from activerir.io import write_json_atomic
 
 
 def _args(tiny_root, **kw) -> EvalAgentsArgs:
@@ -69,3 +70,25 @@ def test_privileged_oracle_follows_frontier_and_reads_the_ground_truth(tiny_root
     assert [e["curve"] for e in front] != [e["curve"] for e in orac]
     with pytest.raises(ValueError, match="agent 'oracl'"):
         evaluate_agents(_args(tiny_root, agents="oracl"), progress=False)
+
+
+def test_agents_of_the_same_episodes_are_reused_and_stale_ones_run_again(tiny_root,
+                                                                         tmp_path) -> None:
+    """An earlier OUT.json's agents are kept when the episodes, renderer and data are the
+    same; other budgets, seeds or --no-reuse run every agent again."""
+    out = str(tmp_path / "agents")
+    first = evaluate_agents(_args(tiny_root, agents="uniform", out=out), progress=False)
+    write_json_atomic(out + ".json", first)
+    both = evaluate_agents(_args(tiny_root, agents="uniform,greedy", out=out), progress=False)
+    assert both["reused"] == ["uniform"]
+    assert both["agents"]["uniform"]["episodes"] == first["agents"]["uniform"]["episodes"]
+    # a doctored file proves the kept episodes are read, not recomputed
+    first["agents"]["uniform"]["episodes"][0]["final_error"] = -1.0
+    write_json_atomic(out + ".json", first)
+    kept = evaluate_agents(_args(tiny_root, agents="uniform", out=out), progress=False)
+    assert kept["agents"]["uniform"]["episodes"][0]["final_error"] == -1.0
+    for change in ({"seed": 5}, {"sample_budget": 2}, {"reuse": False}):
+        again = evaluate_agents(_args(tiny_root, agents="uniform", out=out, **change),
+                                progress=False)
+        assert again["reused"] == [] and again["agents"]["uniform"]["episodes"][0][
+            "final_error"] > 0, change

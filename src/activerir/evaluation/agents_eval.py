@@ -48,6 +48,7 @@ class EvalAgentsArgs:
     seed: int = 0  # seed of the first episode
     num_scenes: int | None = None  # only the first N scenes of the split
     out: str = "results/agents_test"  # writes OUT.json, OUT.md and OUT.png
+    reuse: bool = True  # keep the agents OUT.json holds for the same episodes, renderer, data
 
 
 ORACLE = "oracle"
@@ -115,6 +116,51 @@ def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int
             "final_error": float(errs[-1]), "curve": errs[taken].tolist()}
 
 
+def _file_digest(path: str | Path) -> str:
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()[:16]
+
+
+def episodes_key(a: EvalAgentsArgs, scenes: list[Any]) -> str:
+    """What an agent's episodes depend on besides the agent: the seeded plan, the budgets,
+    the renderer (its weights file's digest) and the scenes (their build hashes)."""
+    from activerir.models.pretrained import resolve_weights
+
+    weights = resolve_weights(a.model) if a.model != "nearest" else None
+    return config_hash({
+        "plan": [a.split, a.profile, a.episodes_per_scene, a.seed, a.num_scenes],
+        "budgets": [a.time_budget, a.sample_budget], "eval_format": REPORT_FORMAT_VERSION,
+        "model": _file_digest(weights) if weights is not None else a.model,
+        "scenes": [[d.scene_id, d.meta.get("config_hash"), d.meta.get("scene_digest")]
+                   for d in scenes]})
+
+
+def agent_key(name: str) -> str:
+    """A baseline by name; a policy by its checkpoint file's content."""
+    return f"policy:{_file_digest(name)}" if is_policy_path(name) else name
+
+
+def _reusable(a: EvalAgentsArgs, key: str) -> dict[str, Any]:
+    """Agents of an earlier ``OUT.json`` of the same episodes (``episodes_key``), by
+    ``agent_key``; nothing if reuse is off, the file is missing, unreadable or of other
+    episodes (then every agent runs again)."""
+    path = Path(a.out).with_suffix(".json")
+    if not a.reuse or not path.exists():
+        return {}
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return {}
+    if old.get("format_version") != REPORT_FORMAT_VERSION or old.get("episodes_key") != key:
+        return {}
+    return {r["agent_key"]: r for r in old.get("agents", {}).values() if "agent_key" in r}
+
+
 def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
     from tqdm import tqdm
 
@@ -132,20 +178,28 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
                                     config=cfg, tables=build_env_tables(scenes, cfg))
     plan = [(a.seed + i, scenes[i % len(scenes)].scene_id)
             for i in range(a.episodes_per_scene * len(scenes))]
+    key = episodes_key(a, scenes)
+    done = _reusable(a, key)
     report: dict[str, Any] = {
         "format_version": REPORT_FORMAT_VERSION, "kind": "activerir-agents-eval",
         "args": asdict(a), "config": asdict(cfg), "config_hash": config_hash(cfg),
-        "model": type(model).__name__, "agents": {}}
+        "episodes_key": key, "model": type(model).__name__, "agents": {}, "reused": []}
     bar = tqdm(total=len(names) * len(plan), desc="eval-agents", disable=not progress)
     t0 = time.perf_counter()
     for name in names:
+        akey = agent_key(name)
+        if akey in done:  # the same agent on the same episodes: kept, not run again
+            report["agents"][agent_label(name)] = {**done[akey], "spec": name}
+            report["reused"].append(agent_label(name))
+            bar.update(len(plan))
+            continue
         eps = []
         for seed, sid in plan:
             eps.append(run_agent_episode(env, name, seed, sid, model))
             bar.update()
         final = np.array([e["final_error"] for e in eps])
         report["agents"][agent_label(name)] = {
-            "spec": name, "episodes": eps,
+            "spec": name, "agent_key": akey, "episodes": eps,
             "final_error_mean": float(final.mean()),
             "final_error_sem": float(final.std(ddof=1) / np.sqrt(len(final)))
             if len(final) > 1 else 0.0,
@@ -291,6 +345,9 @@ def cmd_eval_agents(a: EvalAgentsArgs) -> int:
     write_text_atomic(out.with_suffix(".md"), table + "\n")
     plot_curves(report, out.with_suffix(".png"))
     print(table)
+    if report["reused"]:
+        print(f"reused from the earlier {out.with_suffix('.json')} (same episodes, renderer "
+              f"and data; --no-reuse runs them again): {', '.join(report['reused'])}")
     print(f"wrote {out.with_suffix('.json')}, .md and .png")
     print(json.dumps({k: v["final_error_mean"] for k, v in report["agents"].items()}))
     return 0
