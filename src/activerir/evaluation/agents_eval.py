@@ -141,8 +141,20 @@ def episodes_key(a: EvalAgentsArgs, scenes: list[Any]) -> str:
 
 
 def agent_key(name: str) -> str:
-    """A baseline by name; a policy by its checkpoint file's content."""
-    return f"policy:{_file_digest(name)}" if is_policy_path(name) else name
+    """A baseline by name; a policy by its network (config and weights), so a training
+    checkpoint and the same policy published without its optimizer state are one agent."""
+    if not is_policy_path(name):
+        return name
+    import hashlib
+
+    from activerir.models.policy import load_policy
+
+    policy, _ = load_policy(name)
+    h = hashlib.sha256(json.dumps(asdict(policy.config), sort_keys=True).encode())
+    for k, v in sorted(policy.state_dict().items()):
+        h.update(k.encode())
+        h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return f"policy:{h.hexdigest()[:16]}"
 
 
 def _reusable(a: EvalAgentsArgs, key: str) -> dict[str, Any]:
