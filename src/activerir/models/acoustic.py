@@ -24,14 +24,13 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from activerir.acoustics.spectrogram import get_profile, log_mag
+from activerir.acoustics.spectrogram import log_mag
 from activerir.data.scene_data import SceneData
 from activerir.env.acoustic_model import AcousticModel, Context, Queries
 from activerir.models.baselines import MeanEchoModel
 from activerir.models.checkpoint import load_checkpoint
-from activerir.models.fsrir import FSRIR, check_profile, prepare_images
+from activerir.models.fsrir import FSRIR, check_context, check_profile, prepare_images
 from activerir.models.naf import NAFConfig, NAFModel, fit_naf
-from activerir.models.sight import horizon_scan
 
 Bounds = tuple[float, float, float, float]
 
@@ -57,17 +56,6 @@ def check_inside(queries: Queries, bounds: Bounds | None) -> None:
                              "in the scene the context came from")
 
 
-def _check_profile_shape(context: Context, spec_profile: str) -> None:
-    shape = get_profile(spec_profile).shape
-    echo = context.echo_mag
-    if tuple(echo.shape[1:]) != shape:
-        raise ValueError(f"context echoes are {tuple(echo.shape[1:])} per sample; spectrogram "
-                         f"profile {spec_profile!r} expects {shape}")
-    if not np.isfinite(echo).all() or (echo < 0).any():
-        raise ValueError("context echo magnitudes must be finite and >= 0 (got NaN, inf or "
-                         "negative values)")
-
-
 class FSRIRModel:
     """A trained FS-RIR as an acoustic model (CPU, no autograd, features cached per sample).
 
@@ -89,6 +77,8 @@ class FSRIRModel:
                                               dict[str, torch.Tensor]]] = OrderedDict()
         self._samples: list[tuple[np.ndarray, ...]] = []
         self._features: dict[str, torch.Tensor] | None = None
+        # per distinct sample (its echo and views), for the batched errors_many
+        self._by_sample: dict[bytes, dict[str, torch.Tensor]] = {}
 
     @classmethod
     def load(cls, path: str | Path, spec_profile: str | None = None,
@@ -117,29 +107,35 @@ class FSRIRModel:
     def clear_cache(self) -> None:
         """Forget the cached context features (the next call encodes every sample)."""
         self._cache.clear()
+        self._by_sample.clear()
         self._samples, self._features = [], None
 
-    def _key(self, context: Context) -> bytes:
+    @staticmethod
+    def _digest(arrays: tuple[np.ndarray, ...]) -> bytes:
         h = hashlib.blake2b(digest_size=16)
-        for a in self._sample(context, 0):
+        for a in arrays:
             h.update(np.ascontiguousarray(a).tobytes())
         return h.digest()
 
+    def _key(self, context: Context) -> bytes:
+        return self._digest(self._sample(context, 0))
+
+    def _encode(self, context: Context, rows: slice | list[int]) -> dict[str, torch.Tensor]:
+        """(V, feat) CNN features per modality of the context samples ``rows``."""
+        cfg = self.model.config
+        echo = log_mag(torch.as_tensor(np.asarray(context.echo_mag[rows], np.float32)))
+        rgbd = None
+        if cfg.use_visual:
+            rgbd = prepare_images(np.asarray(context.rgb[rows]), context.depth[rows],
+                                  cfg.image_size, cfg.max_depth)
+        return self.model.encode_features(rgbd, echo)
+
     def _context_features(self, context: Context) -> dict[str, torch.Tensor]:
         """CNN features (C, feat) per modality, computing only samples not cached."""
-        cfg = self.model.config
         key = self._key(context)
         self._samples, self._features = self._cache.pop(key, ([], None))
         keep = self._shared_prefix(context)
-        new = slice(keep, len(context))
-        feats: dict[str, torch.Tensor] = {}
-        if new.start < new.stop:
-            echo = log_mag(torch.as_tensor(np.asarray(context.echo_mag[new], np.float32)))
-            rgbd = None
-            if cfg.use_visual:
-                rgbd = prepare_images(np.asarray(context.rgb[new]), context.depth[new],
-                                      cfg.image_size, cfg.max_depth)
-            feats = self.model.encode_features(rgbd, echo)
+        feats = self._encode(context, slice(keep, len(context))) if keep < len(context) else {}
         if keep and self._features is not None:
             feats = {k: torch.cat([self._features[k][:keep], *([feats[k]] if feats else [])])
                      for k in self._features}
@@ -152,62 +148,58 @@ class FSRIRModel:
             self._cache.popitem(last=False)  # the least recently used context
         return feats
 
-    def predict(self, context: Context, queries: Queries) -> np.ndarray:
-        """(K, 2, F, T) float32 linear magnitudes, one per query."""
-        _check_profile_shape(context, self.spec_profile)
-        rgb = np.asarray(context.rgb)
-        if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[-1] != 3:
-            raise ValueError(f"context rgb must be (C, H, W, 3) uint8, got {rgb.shape} "
-                             f"{rgb.dtype}")
-        if not np.isfinite(context.depth).all():
-            raise ValueError("context depth contains NaN or inf")
-        check_inside(queries, self.bounds)
-        if len(queries) == 0:
-            return np.zeros((0, *self.model.config.spec_shape), dtype=np.float32)
-        with torch.inference_mode():
-            feats = self._context_features(context)
-            pose = torch.as_tensor(context.poses, dtype=torch.float32)[None]  # (1, C, 3)
-            mask = torch.ones(1, len(context), dtype=torch.bool)
-            memory, pad = self.model.encode_context(None, None, pose, mask, features=feats)
-            q_src = torch.as_tensor(queries.src, dtype=torch.float32)[None]  # (1, K, 2)
-            q_rcv = torch.as_tensor(queries.rcv, dtype=torch.float32)[None]  # (1, K, 3)
-            sight = None
-            if self.model.config.context_sight:
-                cfg = self.model.config
-                depth = torch.as_tensor(np.asarray(context.depth, np.float32))  # (C, H, W)
-                if depth.shape[-2:] != (cfg.image_size, cfg.image_size):  # as prepare_images
-                    depth = torch.nn.functional.interpolate(
-                        depth[:, None], size=(cfg.image_size,) * 2, mode="area")[:, 0]
-                scan = horizon_scan(depth, cfg.max_depth)[None]  # (1, C, W)
-                sight = self.model.query_sight(pose, scan, mask, q_src, q_rcv)
-            pred = self.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight, pose)
-            return torch.exp_(pred[0]).numpy()  # (K, 2, F, T) float32
-
-
     def _sample_features(self, context: Context) -> dict[str, torch.Tensor]:
         """(C, feat) CNN features per modality, cached per distinct sample (its frames'
         bytes): the views and echoes of a scene are a fixed table, so a batch of contexts
         that share samples encodes each once."""
-        cfg = self.model.config
-        cache = self.__dict__.setdefault("_by_sample", {})
-        keys = []
-        for i in range(len(context)):
-            h = hashlib.blake2b(digest_size=16)
-            for a in self._sample(context, i)[1:]:  # echo, rgb, depth: not the pose
-                h.update(np.ascontiguousarray(a).tobytes())
-            keys.append(h.digest())
-        todo = [i for i, k in enumerate(keys) if k not in cache]
-        todo = [i for n, i in enumerate(todo) if keys[i] not in {keys[j] for j in todo[:n]}]
+        cache = self._by_sample
+        # echo, rgb, depth: not the pose
+        keys = [self._digest(self._sample(context, i)[1:]) for i in range(len(context))]
+        first: dict[bytes, int] = {}  # each new sample's first row, in context order
+        for i, k in enumerate(keys):
+            if k not in cache:
+                first.setdefault(k, i)
+        todo = list(first.values())
         if todo:
-            echo = log_mag(torch.as_tensor(np.asarray(context.echo_mag[todo], np.float32)))
-            rgbd = None
-            if cfg.use_visual:
-                rgbd = prepare_images(np.asarray(context.rgb[todo]), context.depth[todo],
-                                      cfg.image_size, cfg.max_depth)
-            feats = self.model.encode_features(rgbd, echo)
+            feats = self._encode(context, todo)
             for j, i in enumerate(todo):
                 cache[keys[i]] = {m: f[j] for m, f in feats.items()}
         return {m: torch.stack([cache[k][m] for k in keys]) for m in cache[keys[0]]}
+
+    def _check(self, context: Context, queries: Queries) -> None:
+        check_context(context, self.spec_profile)
+        check_inside(queries, self.bounds)
+
+    def _log_predict(self, contexts: list[Context], features: dict[str, torch.Tensor],
+                     queries: list[Queries]) -> torch.Tensor:
+        """(B, K, 2, F, T) log magnitudes for B contexts (padded to the longest) and B query
+        sets of one size K, the contexts' CNN ``features`` (V, feat) given in mask order."""
+        b, c_max = len(contexts), max(len(c) for c in contexts)
+        pose = torch.zeros(b, c_max, 3)
+        mask = torch.zeros(b, c_max, dtype=torch.bool)
+        for i, c in enumerate(contexts):
+            pose[i, : len(c)] = torch.as_tensor(c.poses, dtype=torch.float32)
+            mask[i, : len(c)] = True
+        memory, pad = self.model.encode_context(None, None, pose, mask, features=features)
+        q_src = torch.as_tensor(np.stack([q.src for q in queries]), dtype=torch.float32)
+        q_rcv = torch.as_tensor(np.stack([q.rcv for q in queries]), dtype=torch.float32)
+        sight = None
+        if self.model.config.context_sight:
+            h, w = np.asarray(contexts[0].depth).shape[-2:]
+            depth = torch.zeros(b, c_max, h, w)  # (B, C, H, W) metres
+            for i, c in enumerate(contexts):
+                depth[i, : len(c)] = torch.as_tensor(np.asarray(c.depth, np.float32))
+            sight = self.model.context_sight(pose, depth, mask, q_src, q_rcv)
+        return self.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight, pose)
+
+    def predict(self, context: Context, queries: Queries) -> np.ndarray:
+        """(K, 2, F, T) float32 linear magnitudes, one per query."""
+        self._check(context, queries)
+        if len(queries) == 0:
+            return np.zeros((0, *self.model.config.spec_shape), dtype=np.float32)
+        with torch.inference_mode():
+            pred = self._log_predict([context], self._context_features(context), [queries])
+            return torch.exp_(pred[0]).numpy()  # (K, 2, F, T) float32
 
     def errors_many(self, contexts: list[Context], queries: list[Queries],
                     targets: list[np.ndarray], chunk: int = 16) -> list[np.ndarray]:
@@ -215,45 +207,21 @@ class FSRIRModel:
         (:func:`~activerir.env.rewards.query_errors` of :meth:`predict`, up to rounding),
         ``chunk`` contexts per batched forward pass: what a rollout's deferred acoustic
         rewards need, at a fraction of the cost of one call per context."""
-        cfg = self.model.config
         out: list[np.ndarray] = []
         with torch.inference_mode():
             for s in range(0, len(contexts), chunk):
                 ctxs, qs = contexts[s: s + chunk], queries[s: s + chunk]
                 gts = targets[s: s + chunk]
                 for c, q in zip(ctxs, qs, strict=True):
-                    _check_profile_shape(c, self.spec_profile)
-                    check_inside(q, self.bounds)
+                    self._check(c, q)
                 if len({len(q) for q in qs}) != 1:  # unequal query counts: one at a time
                     out += [np.abs(self.predict(c, q) - g, dtype=np.float32).mean(
                         axis=(-3, -2, -1), dtype=np.float64) for c, q, g in zip(ctxs, qs, gts,
                                                                                   strict=True)]
                     continue
-                b, c_max = len(ctxs), max(len(c) for c in ctxs)
-                pose = torch.zeros(b, c_max, 3)
-                mask = torch.zeros(b, c_max, dtype=torch.bool)
                 per = [self._sample_features(c) for c in ctxs]
                 feats = {m: torch.cat([f[m] for f in per]) for m in per[0]}  # mask order
-                for i, c in enumerate(ctxs):
-                    pose[i, : len(c)] = torch.as_tensor(c.poses, dtype=torch.float32)
-                    mask[i, : len(c)] = True
-                memory, pad = self.model.encode_context(None, None, pose, mask, features=feats)
-                q_src = torch.as_tensor(np.stack([q.src for q in qs]), dtype=torch.float32)
-                q_rcv = torch.as_tensor(np.stack([q.rcv for q in qs]), dtype=torch.float32)
-                sight = None
-                if cfg.context_sight:
-                    h, w = np.asarray(ctxs[0].depth).shape[-2:]
-                    depth = torch.zeros(b, c_max, h, w)
-                    for i, c in enumerate(ctxs):
-                        depth[i, : len(c)] = torch.as_tensor(np.asarray(c.depth, np.float32))
-                    if (h, w) != (cfg.image_size, cfg.image_size):  # as prepare_images
-                        depth = torch.nn.functional.interpolate(
-                            depth.view(b * c_max, 1, h, w), size=(cfg.image_size,) * 2,
-                            mode="area").view(b, c_max, cfg.image_size, cfg.image_size)
-                    scan = horizon_scan(depth, cfg.max_depth)  # (B, C, W)
-                    sight = self.model.query_sight(pose, scan, mask, q_src, q_rcv)
-                pred = self.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight,
-                                                 pose)
+                pred = self._log_predict(ctxs, feats, qs)
                 gt = torch.as_tensor(np.stack(gts), dtype=torch.float32)  # (B, K, 2, F, T)
                 err = (pred.exp_() - gt).abs_().flatten(2).mean(-1, dtype=torch.float64)
                 out += list(err.numpy())  # (K,) each
@@ -289,7 +257,7 @@ class NAFContextModel:
         """The NAF of this context (fitted once; the last context's fit is reused)."""
         if self._fitted is not None and self._fitted[0] is context:
             return self._fitted[1]
-        _check_profile_shape(context, self.spec_profile)
+        check_context(context, self.spec_profile, views=False)
         poses = np.asarray(context.poses, dtype=np.float32)
         naf = fit_naf(poses[:, :2], poses, context.echo_mag, self.bounds,  # type: ignore[arg-type]
                       self.config, steps=self.steps, seed=self.seed)

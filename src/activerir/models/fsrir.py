@@ -390,6 +390,21 @@ class FSRIR(nn.Module):
             sight = self.query_sight(ctx_pose, scan, ctx_mask, q_src, q_rcv)
         return self.decode_queries(memory, pad, ctx_pose[:, 0], q_src, q_rcv, sight, ctx_pose)
 
+    def context_sight(self, ctx_pose: torch.Tensor, ctx_depth: torch.Tensor,
+                      ctx_mask: torch.Tensor, q_src: torch.Tensor, q_rcv: torch.Tensor
+                      ) -> torch.Tensor:
+        """(B, K, SIGHT_DIM) :meth:`query_sight` from the context's depth views (B, C, H, W)
+        in metres, area-resized to the preset's image size first (as :func:`prepare_images`
+        resizes what the visual encoder sees)."""
+        cfg = self.config
+        b, c, h, w = ctx_depth.shape
+        size = cfg.image_size
+        if (h, w) != (size, size):
+            ctx_depth = F.interpolate(ctx_depth.reshape(b * c, 1, h, w), size=(size, size),
+                                      mode="area").view(b, c, size, size)
+        scan = horizon_scan(ctx_depth, cfg.max_depth)  # (B, C, W)
+        return self.query_sight(ctx_pose, scan, ctx_mask, q_src, q_rcv)
+
     def query_sight(self, ctx_pose: torch.Tensor, ctx_scan: torch.Tensor, ctx_mask: torch.Tensor,
                     q_src: torch.Tensor, q_rcv: torch.Tensor) -> torch.Tensor:
         """(B, K, SIGHT_DIM) what the context saw along each query's segment (``ctx_scan``
@@ -502,20 +517,9 @@ class FSRIR(nn.Module):
     def context_tensors(self, context: Context) -> dict[str, torch.Tensor]:
         """A checked Context as a batch of one: the ctx_* arguments of :meth:`forward`."""
         cfg = self.config
-        spec = cfg.spec_shape
+        check_context(context, cfg.spec_profile)
         n = len(context)
-        echo = np.asarray(context.echo_mag)
-        if echo.shape != (n, *spec):
-            raise ValueError(f"context echoes are {echo.shape}; this renderer reads spectrogram "
-                             f"profile {cfg.spec_profile!r}: expected ({n}, {spec})")
-        if not np.isfinite(echo).all() or (echo < 0).any():
-            raise ValueError("context echo magnitudes must be finite and >= 0 (got NaN, inf or "
-                             "negative values)")
-        rgb, depth = np.asarray(context.rgb), np.asarray(context.depth)
-        if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[-1] != 3:
-            raise ValueError(f"context rgb must be (C, H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
-        if not np.isfinite(depth).all():
-            raise ValueError("context depth contains NaN or inf")
+        echo, rgb, depth = (np.asarray(a) for a in (context.echo_mag, context.rgb, context.depth))
         dev = next(self.parameters()).device
         out = {
             "ctx_echo": log_mag(torch.as_tensor(echo, dtype=torch.float32))[None].to(dev),
@@ -548,6 +552,29 @@ class FSRIR(nn.Module):
     def check_compatible(self, spec_profile: str) -> None:
         """Raise unless this renderer reads and predicts spectrogram profile ``spec_profile``."""
         check_profile(self.config, spec_profile)
+
+
+def check_context(context: Context, spec_profile: str, views: bool = True) -> None:
+    """ValueError naming what a renderer of spectrogram profile ``spec_profile`` cannot read in
+    ``context``: echoes of another shape or with NaN, inf or negative magnitudes; with
+    ``views``, rgb that is not (C, H, W, 3) uint8 or depth with NaN or inf. Every FS-RIR
+    prediction path (and the NAF fitted on a context, ``views=False``) checks here."""
+    shape = get_profile(spec_profile).shape
+    echo = np.asarray(context.echo_mag)
+    if tuple(echo.shape[1:]) != shape:
+        raise ValueError(f"context echoes are {tuple(echo.shape[1:])} per sample; spectrogram "
+                         f"profile {spec_profile!r} expects {shape}: give the renderer echoes "
+                         "of the data it was trained on")
+    if not np.isfinite(echo).all() or (echo < 0).any():
+        raise ValueError("context echo magnitudes must be finite and >= 0 (got NaN, inf or "
+                         "negative values)")
+    if not views:
+        return
+    rgb = np.asarray(context.rgb)
+    if rgb.dtype != np.uint8 or rgb.ndim != 4 or rgb.shape[-1] != 3:
+        raise ValueError(f"context rgb must be (C, H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+    if not np.isfinite(context.depth).all():
+        raise ValueError("context depth contains NaN or inf")
 
 
 def check_profile(config: FSRIRConfig, spec_profile: str) -> None:
