@@ -104,6 +104,30 @@ def test_fsrir_cache_serves_interleaved_episodes(scene, checkpoint) -> None:
     assert encoded == [1] * 12  # every call encoded only its new sample
 
 
+def test_regression_training_forward_sees_the_views_as_prediction_does(scene, checkpoint
+                                                                         ) -> None:
+    """The training batches hold views at the data's resolution (64 here) and the forward pass
+    resizes them for the visual encoder, but it read the context's sight (the horizon scan of
+    its depth) at 64 columns while every prediction path read it at the preset's 32: a renderer
+    was trained on other sight features than it was scored with (log magnitudes up to 0.5
+    apart on the tiny data). Both now resize the depth first (FSRIR.context_sight)."""
+    from activerir.acoustics.spectrogram import log_mag
+
+    d, _ = scene
+    _, model = checkpoint
+    ctx, q = _context(scene, [3, 17, 40, 8]), eval_queries(d)
+    assert ctx.depth.shape[-1] != model.config.image_size  # the case that went wrong
+    rgbd = torch.cat([torch.as_tensor(ctx.rgb).movedim(-1, 1).float() / 255.0,
+                      torch.as_tensor(ctx.depth)[:, None] / model.config.max_depth], 1)
+    with torch.no_grad():
+        log_pred = model(rgbd[None], log_mag(torch.as_tensor(ctx.echo_mag))[None],
+                         torch.as_tensor(ctx.poses, dtype=torch.float32)[None],
+                         torch.ones(1, len(ctx), dtype=torch.bool),
+                         torch.as_tensor(q.src, dtype=torch.float32)[None],
+                         torch.as_tensor(q.rcv, dtype=torch.float32)[None])
+    assert np.allclose(log_pred[0].exp().numpy(), model.predict(ctx, q), rtol=1e-4, atol=1e-9)
+
+
 def test_fsrir_bad_input(scene, checkpoint) -> None:
     d, _ = scene
     path, _ = checkpoint

@@ -386,8 +386,8 @@ class FSRIR(nn.Module):
         if cfg.context_sight:
             if ctx_rgbd is None:
                 raise ValueError("this renderer reads what its context saw: pass ctx_rgbd")
-            scan = horizon_scan(ctx_rgbd[:, :, 3].float() * cfg.max_depth, cfg.max_depth)
-            sight = self.query_sight(ctx_pose, scan, ctx_mask, q_src, q_rcv)
+            depth = ctx_rgbd[:, :, 3].float() * cfg.max_depth  # (B, C, H, W) metres
+            sight = self.context_sight(ctx_pose, depth, ctx_mask, q_src, q_rcv)
         return self.decode_queries(memory, pad, ctx_pose[:, 0], q_src, q_rcv, sight, ctx_pose)
 
     def context_sight(self, ctx_pose: torch.Tensor, ctx_depth: torch.Tensor,
