@@ -261,7 +261,7 @@ def model_factory(spec: str, data_profile_spec: str, naf_preset: str = "cpu",
     if path is None:
         raise SystemExit(f"--model {spec!r}: no such checkpoint; give a .pt file or one of "
                          f"{', '.join(BUILTIN_MODELS)}")
-    from activerir.models.checkpoint import load_checkpoint
+    from activerir.models.acoustic import FSRIRModel
 
-    ck = load_checkpoint(path, spec_profile=data_profile_spec)
-    return f"FS-RIR ({path.parent.name or path.stem})", lambda d, c: ck.model
+    fs = FSRIRModel.load(path, spec_profile=data_profile_spec)  # as eval-agents and the reward
+    return f"FS-RIR ({path.parent.name or path.stem})", lambda d, c: fs
