@@ -76,14 +76,17 @@ def _renderers(test: list, out: Path) -> dict[str, object]:
 def _rollouts(test: list, out: Path) -> dict[str, object]:
     """One short episode of each baseline agent on the tiny test scene, scored by the committed
     FS-RIR when present (else the nearest-echo model): a JSON and a PNG per episode."""
+    import torch
+
     from activerir.agents import BASELINES
-    from activerir.agents.cli import acoustic_model
     from activerir.agents.rollout import run_rollouts
     from activerir.env.config import EnvConfig
+    from activerir.models.acoustic import acoustic_model_from_spec
     from activerir.models.pretrained import default_policy, default_weights
 
     spec = "default" if default_weights() is not None else "nearest"
-    model = acoustic_model(spec, test[0].spec_profile)
+    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+    model = acoustic_model_from_spec(spec, test[0].spec_profile)
     config = EnvConfig(time_budget=60, sample_budget=10)
     agents = list(BASELINES)
     policy = default_policy()

@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from activerir.agents import expand_agents
-from activerir.env.acoustic_model import AcousticModel
 
 
 @dataclass(frozen=True)
@@ -25,21 +24,6 @@ class RolloutArgs:
     model: str = "nearest"  # reward/final-error model: nearest, default (committed FS-RIR), .pt
 
 
-def acoustic_model(spec: str, spec_profile: str) -> AcousticModel | None:
-    """The acoustic model named on the command line (None: the environment's default)."""
-    if spec == "nearest":
-        return None
-    import torch
-
-    from activerir.models.acoustic import acoustic_model_from_spec
-
-    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
-    try:
-        return acoustic_model_from_spec(spec, spec_profile)
-    except ValueError as exc:
-        raise SystemExit(str(exc)) from None
-
-
 def cmd_rollout(a: RolloutArgs) -> int:
     from activerir.agents.rollout import run_rollouts
     from activerir.data.build import load_split
@@ -55,7 +39,12 @@ def cmd_rollout(a: RolloutArgs) -> int:
         scenes = load_scenes(a.split, a.profile, None, load_split(a.split, a.profile, a.root))
     except (FileNotFoundError, ValueError, KeyError) as exc:
         raise SystemExit(str(exc)) from None
-    model = acoustic_model(a.model, scenes[0].spec_profile)
+    import torch
+
+    from activerir.models.acoustic import acoustic_model_from_spec
+
+    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
+    model = acoustic_model_from_spec(a.model, scenes[0].spec_profile)  # ValueError: a message
     config = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget)
     tables = build_env_tables(scenes, config)  # shared by every agent's episodes
     for name in names:
