@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from activerir.env.config import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
+from activerir.env.core import episode_starts
 
 
 class Agent:
@@ -54,7 +55,7 @@ class Agent:
             self._last_pose = np.zeros((b, 4), np.float32)
             self._last_motion = np.full(b, -1, np.int64)
             self.start_batch(b)
-        new = obs["time_left"][:, 0] >= 1.0
+        new = episode_starts(obs)
         self._t[new] = 0
         self._last_motion[new] = -1
         if new.any():

@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from activerir.env.core import episode_starts
 from activerir.models.policy import ActiveRIRPolicy, load_policy
 
 
@@ -45,7 +46,7 @@ class PolicyAgent:
         b = len(o["time_left"])
         if self._state is None or len(self._state) != b:
             self._state = self.policy.initial_state(b)
-        starts = o["time_left"][:, 0] >= 1.0
+        starts = episode_starts(o)
         action, _, _, self._state = self.policy.act(o, self._state, starts, self.deterministic,
                                                     self.generator)
         a = action.numpy()

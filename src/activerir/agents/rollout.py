@@ -17,27 +17,13 @@ from typing import Any
 import numpy as np
 
 from activerir.agents import is_policy_path, make_agent
-from activerir.data.contexts import eval_targets
 from activerir.data.scene_data import SceneData
-from activerir.env.acoustic_model import AcousticModel, Queries
+from activerir.env.acoustic_model import AcousticModel
 from activerir.env.config import EnvConfig, action_name
-from activerir.env.core import EpisodeBatch
 from activerir.env.environment import ActiveAcousticSamplingEnv
-from activerir.env.rewards import empty_context_errors, query_errors
 from activerir.io import config_hash, save_figure_atomic, write_json_atomic, write_text_atomic
 
 ROLLOUT_FORMAT_VERSION = 1
-
-
-def eval_error(core: EpisodeBatch, row: int, model: AcousticModel) -> float:
-    """Mean STFT L1 of ``model`` on episode ``row``'s scene's evaluation queries given its
-    context (the error of all-zero predictions if it sampled nothing)."""
-    scene = core.tables.scenes[core.scene[row]].scene
-    gt = eval_targets(scene)  # the low-noise ground truth
-    if core.taken[row] == 0:
-        return float(empty_context_errors(gt).mean())
-    pred = model.predict(core.context_of(row), Queries(scene.eval_src, scene.eval_rcv))
-    return float(query_errors(np.asarray(pred, np.float32), gt).mean())
 
 
 def agent_label(agent_name: str) -> str:
@@ -82,7 +68,7 @@ def run_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int,
         "collisions": int(sum(s["collision"] for s in steps)),
         "explored_area": info["explored_area"],
         "reward_query_error": info["acoustic_error"],
-        "final_error": eval_error(env.core, 0, model),
+        "final_error": env.core.eval_error(0, model),
         "model": type(model).__name__,
     }
 

@@ -25,6 +25,7 @@ from typing import Any
 
 import numpy as np
 
+from activerir.data.contexts import eval_targets
 from activerir.env.acoustic_model import AcousticModel, Context, Queries
 from activerir.env.config import EnvConfig
 from activerir.env.mapping import SAMPLED, VISITED, egocentric_crop, mark_views
@@ -32,6 +33,7 @@ from activerir.env.pose import draw_noise, heading_theta, pose_observation, step
 from activerir.env.rewards import (
     acoustic_reward,
     coverage_reward,
+    empty_context_errors,
     nearest_query,
     novelty_reward,
     query_errors,
@@ -40,6 +42,13 @@ from activerir.env.tables import EnvTables, echo_magnitude
 
 OPTION_KEYS = ("scene_id", "node", "heading")
 COMPONENTS = ("acoustic", "coverage", "novelty", "final")
+
+
+def episode_starts(obs: dict[str, Any]) -> Any:
+    """(B,) True where a batch of observations (numpy or torch) is its episode's first:
+    ``time_left`` (steps left / T) is 1 only before the first step. Agents and the policy
+    start their per-episode state there (a vector env autoresets without telling them)."""
+    return obs["time_left"][:, 0] >= 1.0
 
 
 @dataclass(frozen=True)
@@ -136,6 +145,7 @@ class EpisodeBatch:
         self.defer_acoustic = False
         self._pending: list[tuple[int, int, int, np.ndarray, int | None]] = []
         self._chain: dict[tuple[int, int], np.ndarray] = {}
+        self._eval_targets: dict[int, np.ndarray] = {}  # per scene index, for eval_error
 
     @property
     def node(self) -> np.ndarray:
@@ -334,6 +344,26 @@ class EpisodeBatch:
         assert self.model is not None, "context_errors needs the reward's acoustic model"
         pred = self.model.predict(self.context_of(row), Queries(st.query_src, st.query_rcv))
         return query_errors(np.asarray(pred, np.float32), st.query_mag)
+
+    def eval_error(self, row: int, model: AcousticModel, samples: int | None = None) -> float:
+        """Mean STFT L1 of ``model`` on episode ``row``'s scene's evaluation queries against
+        their low-noise ground truth, given the first ``samples`` of its context (default all):
+        the paper's metric, an episode's final error. With no sample, the error of predicting
+        silence (the reward's L_0). The ground truth is computed once per scene."""
+        taken = int(self.taken[row])
+        n = taken if samples is None else samples
+        if not 0 <= n <= taken:
+            raise ValueError(f"samples={n}: episode {row} has {taken} samples")
+        sc = int(self.scene[row])
+        scene = self.tables.scenes[sc].scene
+        gt = self._eval_targets.get(sc)
+        if gt is None:
+            gt = self._eval_targets[sc] = eval_targets(scene)
+        if n == 0:
+            return float(empty_context_errors(gt).mean())
+        pred = model.predict(self._context_of_views(sc, self.context[row, :n]),
+                             Queries(scene.eval_src, scene.eval_rcv))
+        return float(query_errors(np.asarray(pred, np.float32), gt).mean())
 
     def _context_of_views(self, scene_index: int, views: np.ndarray) -> Context:
         """The context of global view ids ``views`` of scene ``scene_index`` (true poses)."""

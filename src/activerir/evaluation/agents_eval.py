@@ -23,11 +23,9 @@ import numpy as np
 
 from activerir.agents import expand_agents, is_policy_path, make_agent
 from activerir.agents.rollout import agent_label
-from activerir.data.contexts import eval_targets
-from activerir.env.acoustic_model import AcousticModel, Context, Queries
+from activerir.env.acoustic_model import AcousticModel
 from activerir.env.config import EnvConfig
 from activerir.env.environment import ActiveAcousticSamplingEnv
-from activerir.env.rewards import empty_context_errors, query_errors
 from activerir.io import config_hash, write_json_atomic, write_text_atomic
 
 REPORT_FORMAT_VERSION = 1
@@ -50,19 +48,6 @@ class EvalAgentsArgs:
     out: str = "results/agents_test"  # writes OUT.json, OUT.md and OUT.png
 
 
-def prefix_errors(context: Context, model: AcousticModel, queries: Queries,
-                  gt_mag: np.ndarray) -> np.ndarray:
-    """(C + 1,) mean STFT L1 on ``queries`` given the first k samples, k = 0..C (k = 0: the
-    all-zero prediction, as the reward's L_0)."""
-    out = [float(empty_context_errors(gt_mag).mean())]
-    for k in range(1, len(context) + 1):
-        sub = Context(context.poses[:k], context.echo_mag[:k], context.rgb[:k],
-                      context.depth[:k])
-        pred = np.asarray(model.predict(sub, queries), np.float32)
-        out.append(float(query_errors(pred, gt_mag).mean()))
-    return np.asarray(out)
-
-
 def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int,
                       scene_id: str, model: AcousticModel) -> dict[str, Any]:
     """One seeded episode; its return, samples, explored area, collisions and error curve
@@ -74,13 +59,11 @@ def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int
         obs, reward, _, truncated, info = env.step(agent.act(obs, info))
         ret += reward
         collisions += int(info["collision"])
-    scene = env.core.tables.scenes[env.core.scene[0]].scene
-    gt = eval_targets(scene)  # the low-noise ground truth
-    errs = prefix_errors(env.core.context_of(0), model, Queries(scene.eval_src, scene.eval_rcv),
-                         gt)
     steps = np.asarray(info["context"]["step"], np.int64)  # action index of each sample
     t = np.arange(env.config.time_budget + 1)
     taken = np.searchsorted(np.sort(steps) + 1, t, side="right")  # samples after t steps
+    # the error given the first k samples, k = 0..C (k = 0: predicting silence, the reward's L_0)
+    errs = np.array([env.core.eval_error(0, model, k) for k in range(len(steps) + 1)])
     return {"seed": seed, "scene_id": scene_id, "return": ret, "samples": len(steps),
             "explored_area": float(info["explored_area"]), "collisions": collisions,
             "final_error": float(errs[-1]), "curve": errs[taken].tolist()}

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from activerir.env.core import EpisodeBatch
+from activerir.env.core import EpisodeBatch, episode_starts
 from activerir.env.rewards import query_errors
 from activerir.models.distributed import DistInfo
 from activerir.models.policy import ActiveRIRPolicy
@@ -122,7 +122,7 @@ def collect_teacher_rollout(env: Any, policy: ActiveRIRPolicy, teacher: Any, buf
     buf.state0 = state.clone()
     for t in range(buf.steps):
         o = policy.inputs(obs)
-        starts = o["time_left"][:, 0] >= 1.0
+        starts = episode_starts(o)
         buf.put_obs(t, o)
         buf.starts[t] = starts
         with torch.no_grad():

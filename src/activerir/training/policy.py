@@ -46,6 +46,7 @@ import torch
 
 from activerir.env.acoustic_model import AcousticModel
 from activerir.env.config import EnvConfig, RewardConfig
+from activerir.env.core import episode_starts
 from activerir.io import write_json_atomic
 from activerir.models.acoustic import acoustic_model_from_spec
 from activerir.models.checkpoint import rng_state, set_rng_state
@@ -152,8 +153,6 @@ def run_policy_episodes(policy: ActiveRIRPolicy, env: Any, model: AcousticModel,
                         deterministic: bool = False) -> list[dict[str, float]]:
     """One episode in each of a vector env's environments, seeded ``seed + i``; per episode
     the return, final STFT L1 on the evaluation queries, samples taken and explored area."""
-    from activerir.agents.rollout import eval_error
-
     b = env.num_envs
     obs, _ = env.reset(seed=seed)
     state = policy.initial_state(b)
@@ -162,12 +161,12 @@ def run_policy_episodes(policy: ActiveRIRPolicy, env: Any, model: AcousticModel,
     out: list[dict[str, float] | None] = [None] * b
     for _ in range(env.config.time_budget):
         o = policy.inputs(obs)
-        starts = o["time_left"][:, 0] >= 1.0
+        starts = episode_starts(o)
         action, _, _, state = policy.act(o, state, starts, deterministic, gen)
         obs, rew, _, trunc, info = env.step(action.numpy())
         ret += rew
         for i in np.flatnonzero(trunc):
-            out[i] = {"return": float(ret[i]), "final_error": eval_error(env.core, i, model),
+            out[i] = {"return": float(ret[i]), "final_error": env.core.eval_error(i, model),
                       "samples": float(info["context_count"][i]),
                       "explored_area": float(info["explored_area"][i])}
     assert all(o is not None for o in out), "every episode ends after T steps"

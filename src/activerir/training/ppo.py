@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from activerir.env.core import episode_starts
 from activerir.models.distributed import DistInfo
 from activerir.models.policy import ActiveRIRPolicy
 
@@ -130,7 +131,7 @@ def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
     first_call = core.calls if deferred else 0  # type: ignore[union-attr]
     for t in range(buf.steps):
         o = policy.inputs(obs)
-        starts = o["time_left"][:, 0] >= 1.0
+        starts = episode_starts(o)
         buf.put_obs(t, o)
         buf.starts[t] = starts
         action, logp, value, state = policy.act(o, state, starts, generator=generator)
@@ -155,7 +156,7 @@ def bootstrap_value(policy: ActiveRIRPolicy, obs: dict[str, np.ndarray], state: 
     o = policy.inputs(obs)
     with torch.no_grad():
         _, value, _ = policy({k: v[None] for k, v in o.items()}, state,
-                             (o["time_left"][:, 0] >= 1.0)[None])
+                             episode_starts(o)[None])
     return value[0]
 
 
