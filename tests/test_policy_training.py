@@ -143,6 +143,48 @@ def test_resume_refuses_another_preset_reward_or_observation_space(tiny_root, tm
         train_policy(_args(tiny_root, run, imitate="frontier", resume=True))
 
 
+# ------------------------------------------------------------------------------ rollouts
+def test_regression_rollout_across_autoresets_ends_episodes_on_their_last_step(tiny_root
+                                                                             ) -> None:
+    """The bug this pins: ``collect_rollout`` marking an episode's end one step late (on the
+    autoreset step instead of the step that truncated it) went unseen: no test collected a
+    rollout across an autoreset. With T = 3 in a rollout of 9 steps, each environment runs
+    episode 1 on steps 0-2 (truncated at 2), the vector env's autoreset on step 3 (its action
+    ignored: invalid, no reward, an end too so GAE does not chain across it), episode 2 on
+    steps 4-6 and episode 3 from step 8; the policy sees each start on its first step."""
+    from activerir.env.config import EnvConfig
+    from activerir.env.environment import load_scenes
+    from activerir.env.models import NearestEchoModel
+    from activerir.env.tables import build_env_tables
+    from activerir.env.vector import ActiveAcousticSamplingVectorEnv
+    from activerir.training.ppo import RolloutBuffer, collect_rollout
+
+    cfg = EnvConfig(time_budget=3, sample_budget=2)
+    scenes = load_scenes("train", "tiny", tiny_root, None)
+    env = ActiveAcousticSamplingVectorEnv(
+        2, config=cfg, acoustic_model=NearestEchoModel(spec_profile=scenes[0].spec_profile),
+        tables=build_env_tables(scenes, cfg))
+    torch.manual_seed(0)
+    policy = ActiveRIRPolicy(PolicyConfig.preset_config("tiny"))
+    buf = RolloutBuffer.for_policy(9, 2, policy, env.single_observation_space)
+    obs, _ = env.reset(seed=0)
+    truncated: list[np.ndarray] = []
+    obs, _, pending = collect_rollout(
+        env, policy, buf, obs, policy.initial_state(2), np.zeros(2, bool),
+        torch.Generator().manual_seed(0),
+        on_step=lambda rew, valid, trunc, infos: truncated.append(trunc.copy()))
+
+    def column(flags: list[int]) -> torch.Tensor:
+        return torch.tensor(flags, dtype=torch.bool)[:, None].expand(-1, 2)
+
+    assert np.array_equal(np.array(truncated), column([0, 0, 1, 0, 0, 0, 1, 0, 0]).numpy())
+    assert torch.equal(buf.dones, column([0, 0, 1, 1, 0, 0, 1, 1, 0]))
+    assert torch.equal(buf.valid, column([1, 1, 1, 0, 1, 1, 1, 0, 1]))
+    assert torch.equal(buf.starts, column([1, 0, 0, 0, 1, 0, 0, 0, 1]))
+    assert torch.equal(buf.rewards[~buf.valid], torch.zeros(4))
+    assert not pending.any()  # step 8 truncated nothing: the next rollout's step 0 is valid
+
+
 # ------------------------------------------------------------------------------ imitation
 def _teacher_env(tiny_root: Path, num_envs: int = 4):
     from activerir.env.config import EnvConfig
