@@ -10,7 +10,9 @@ import torch
 import torch.multiprocessing as mp
 
 from activerir.acoustics.spectrogram import get_profile
-from activerir.models.distributed import (
+from activerir.models.fsrir import FSRIR, FSRIRConfig
+from activerir.models.losses import renderer_loss
+from activerir.training.distributed import (
     cleanup,
     free_port,
     init_distributed,
@@ -18,8 +20,6 @@ from activerir.models.distributed import (
     unwrap,
     wrap_model,
 )
-from activerir.models.fsrir import FSRIR, FSRIRConfig
-from activerir.models.losses import renderer_loss
 
 BATCH, CTX, QUERIES, WORLD = 4, 3, 2, 2
 LR = 0.5

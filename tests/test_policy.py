@@ -14,8 +14,8 @@ import torch
 import torch.multiprocessing as mp
 
 from activerir.io import StaleFileError
-from activerir.models.distributed import DistInfo, cleanup, free_port, init_distributed
 from activerir.models.policy import ActiveRIRPolicy, PolicyConfig, load_policy, save_policy
+from activerir.training.distributed import DistInfo, cleanup, free_port, init_distributed
 from activerir.training.policy import TrainPolicyArgs, train_policy
 from activerir.training.ppo import PPOConfig, RolloutBuffer, compute_gae, ppo_update
 

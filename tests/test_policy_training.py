@@ -201,7 +201,7 @@ def _teacher_env(tiny_root: Path, num_envs: int = 4):
 
 
 def test_imitation_lowers_the_students_loss_toward_the_teachers_actions(tiny_root) -> None:
-    from activerir.models.distributed import DistInfo
+    from activerir.training.distributed import DistInfo
     from activerir.training.imitation import (
         collect_teacher_rollout,
         imitation_loss,

@@ -1,5 +1,5 @@
 """Acoustic renderers: FS-RIR (the few-shot transformer ActiveRIR uses), NAF (a per-scene
-neural acoustic field), their losses, baselines, checkpoints and distributed helpers.
+neural acoustic field), their losses, baselines and checkpoints.
 
 Every renderer implements :class:`activerir.env.acoustic_model.AcousticModel`:
 ``predict(context, queries) -> (K, 2, F, T)`` linear magnitudes.

@@ -26,8 +26,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from activerir.models.distributed import DistInfo
 from activerir.models.policy import ActiveRIRPolicy, PolicyConfig
+from activerir.training.distributed import DistInfo
 from activerir.training.ppo import PPOConfig, RolloutBuffer, collect_rollout, ppo_update
 
 

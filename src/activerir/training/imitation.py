@@ -26,9 +26,9 @@ import torch
 
 from activerir.env.core import EpisodeBatch, episode_starts
 from activerir.env.rewards import query_errors
-from activerir.models.distributed import DistInfo
 from activerir.models.policy import ActiveRIRPolicy
-from activerir.training.ppo import PPOConfig, RolloutBuffer
+from activerir.training.distributed import DistInfo, all_reduce_mean
+from activerir.training.ppo import OnStep, PPOConfig, RolloutBuffer, record_step
 
 TEACHERS = ("frontier", "oracle")
 
@@ -113,7 +113,7 @@ def make_teacher(name: str, env: Any, model: Any, seed: int | None = None) -> An
 def collect_teacher_rollout(env: Any, policy: ActiveRIRPolicy, teacher: Any, buf: RolloutBuffer,
                             obs: dict[str, np.ndarray], state: torch.Tensor,
                             pending: np.ndarray, infos: dict[str, Any] | None,
-                            on_step: Any = None,
+                            on_step: OnStep | None = None,
                             ) -> tuple[dict[str, np.ndarray], torch.Tensor, np.ndarray,
                                        dict[str, Any] | None]:
     """Fill ``buf`` with ``buf.steps`` steps of ``env`` with the teacher acting; the student's
@@ -129,14 +129,8 @@ def collect_teacher_rollout(env: Any, policy: ActiveRIRPolicy, teacher: Any, buf
             _, _, state = policy({k: v[None] for k, v in o.items()}, state, starts[None])
         action = np.asarray(teacher.act(obs, infos), np.int64)
         obs, rew, _, trunc, infos = env.step(action)
-        valid = ~pending
         buf.actions[t] = torch.as_tensor(action)
-        buf.rewards[t] = torch.as_tensor(np.where(valid, rew, 0.0), dtype=torch.float32)
-        buf.valid[t] = torch.as_tensor(valid)
-        buf.dones[t] = torch.as_tensor(trunc | pending)
-        if on_step is not None:
-            on_step(rew, valid, trunc, infos)
-        pending = trunc.copy()
+        pending = record_step(buf, t, rew, trunc, pending, infos, on_step)
     return obs, state, pending, infos
 
 
@@ -161,8 +155,6 @@ def imitation_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: R
     """Behaviour-cloning epochs over one teacher rollout (minibatches by environment, as
     PPO's); gradients averaged over DD-PPO ranks. Returns ``losses/imitation`` (mean
     cross-entropy) and ``losses/imitation_accuracy``."""
-    from activerir.training.ppo import _all_reduce_mean
-
     b = buf.num_envs
     per = max(1, b // cfg.minibatches)
     log: dict[str, list[float]] = {}
@@ -176,7 +168,7 @@ def imitation_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: R
                 for p in policy.trainable_parameters():
                     if p.grad is None:
                         p.grad = torch.zeros_like(p)
-                    _all_reduce_mean(p.grad, info)
+                    all_reduce_mean(p.grad, info)
             torch.nn.utils.clip_grad_norm_(policy.trainable_parameters(), cfg.max_grad_norm)
             opt.step()
             log.setdefault("losses/imitation", []).append(float(loss.detach()))

@@ -50,8 +50,8 @@ from activerir.env.core import episode_starts
 from activerir.io import write_json_atomic
 from activerir.models.acoustic import acoustic_model_from_spec
 from activerir.models.checkpoint import rng_state, set_rng_state
-from activerir.models.distributed import DistInfo, cleanup, init_distributed
 from activerir.models.policy import ActiveRIRPolicy, PolicyConfig, load_policy, save_policy
+from activerir.training.distributed import DistInfo, all_gather, cleanup, init_distributed
 from activerir.training.ppo import (
     PPOConfig,
     RolloutBuffer,
@@ -187,17 +187,6 @@ def _load_weights(policy: ActiveRIRPolicy, path: str) -> dict[str, Any]:
     return dict(raw["extra"].get("totals", {}))
 
 
-def _gather(obj: Any, info: DistInfo) -> list[Any]:
-    """Every rank's ``obj`` (on every rank), in rank order."""
-    if not info.distributed:
-        return [obj]
-    import torch.distributed as dist
-
-    out: list[Any] = [None] * info.world_size
-    dist.all_gather_object(out, obj)
-    return out
-
-
 def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     from activerir.env.environment import load_scenes
     from activerir.env.tables import build_env_tables
@@ -328,7 +317,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
         env.core.flush_acoustic()  # pending only after an error inside a rollout
         mine = pack({"rng": rng_state(), "gen": gen.get_state().numpy(),
                      "env": env.get_state(), "gru": state.numpy(), "pending": pending})
-        ranks = _gather(mine, info)
+        ranks = all_gather(mine, info)
         return {"update": update, "best_val": best_val, "history": history,
                 "args": asdict(a), "env": asdict(cfg_env), "run": run_sig, "ranks": ranks,
                 "totals": run_totals()}

@@ -22,8 +22,8 @@ import numpy as np
 import torch
 
 from activerir.env.core import episode_starts
-from activerir.models.distributed import DistInfo
 from activerir.models.policy import ActiveRIRPolicy
+from activerir.training.distributed import DistInfo, all_reduce_mean
 
 
 @dataclass(frozen=True)
@@ -111,11 +111,32 @@ class RolloutBuffer:
             self.obs[k][t] = inputs[k]
 
 
+OnStep = Callable[[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]], None]
+
+
+def record_step(buf: RolloutBuffer, t: int, rew: np.ndarray, trunc: np.ndarray,
+                pending: np.ndarray, infos: dict[str, Any], on_step: OnStep | None = None
+                ) -> np.ndarray:
+    """Step ``t``'s rewards, validity and episode ends into ``buf``; returns the new pending.
+
+    An environment that was ``pending`` (truncated on the previous step) spent this step on
+    its autoreset: the step is invalid (no reward, left out of the loss) and an episode end
+    (GAE does not chain across it), as is the step that truncated an episode. ``on_step``
+    gets the rewards, validity, truncations and infos. Every rollout collector records here.
+    """
+    valid = ~pending
+    buf.rewards[t] = torch.as_tensor(np.where(valid, rew, 0.0), dtype=torch.float32)
+    buf.valid[t] = torch.as_tensor(valid)
+    buf.dones[t] = torch.as_tensor(trunc | pending)
+    if on_step is not None:
+        on_step(rew, valid, trunc, infos)
+    return trunc.copy()
+
+
 def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
                     obs: dict[str, np.ndarray], state: torch.Tensor, pending: np.ndarray,
                     generator: torch.Generator | None = None,
-                    on_step: Callable[[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]],
-                                      None] | None = None,
+                    on_step: OnStep | None = None,
                     ) -> tuple[dict[str, np.ndarray], torch.Tensor, np.ndarray]:
     """Fill ``buf`` with ``buf.steps`` steps of the vector env ``env``, the policy acting.
 
@@ -136,14 +157,8 @@ def collect_rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer,
         buf.starts[t] = starts
         action, logp, value, state = policy.act(o, state, starts, generator=generator)
         obs, rew, _, trunc, infos = env.step(action.numpy())
-        valid = ~pending
         buf.actions[t], buf.logp[t], buf.values[t] = action, logp, value
-        buf.rewards[t] = torch.as_tensor(np.where(valid, rew, 0.0), dtype=torch.float32)
-        buf.valid[t] = torch.as_tensor(valid)
-        buf.dones[t] = torch.as_tensor(trunc | pending)
-        if on_step is not None:
-            on_step(rew, valid, trunc, infos)
-        pending = trunc.copy()
+        pending = record_step(buf, t, rew, trunc, pending, infos, on_step)
     if deferred:  # the acoustic rewards of the whole rollout, in batches (see EpisodeBatch)
         for call, row, r in core.flush_acoustic():  # type: ignore[union-attr]
             buf.rewards[call - first_call, row] += r
@@ -160,15 +175,6 @@ def bootstrap_value(policy: ActiveRIRPolicy, obs: dict[str, np.ndarray], state: 
     return value[0]
 
 
-def _all_reduce_mean(x: torch.Tensor, info: DistInfo) -> torch.Tensor:
-    if info.distributed:
-        import torch.distributed as dist
-
-        dist.all_reduce(x)
-        x /= info.world_size
-    return x
-
-
 def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: RolloutBuffer,
                last_value: torch.Tensor, cfg: PPOConfig, info: DistInfo,
                generator: torch.Generator | None = None) -> dict[str, float]:
@@ -178,7 +184,7 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
     valid = buf.valid.to(torch.float32)
     # advantage normalisation over the valid steps of every process (DD-PPO)
     stats = torch.stack([(adv * valid).sum(), (adv * adv * valid).sum(), valid.sum()])
-    stats = _all_reduce_mean(stats, info) * info.world_size
+    stats = all_reduce_mean(stats, info) * info.world_size
     mean = stats[0] / stats[2].clamp(min=1)
     std = (stats[1] / stats[2].clamp(min=1) - mean ** 2).clamp(min=1e-8).sqrt()
     adv = (adv - mean) / (std + 1e-8)
@@ -209,7 +215,7 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
                 for p in policy.trainable_parameters():  # every rank reduces every tensor
                     if p.grad is None:  # e.g. the echo encoder when no echo was heard
                         p.grad = torch.zeros_like(p)
-                    _all_reduce_mean(p.grad, info)
+                    all_reduce_mean(p.grad, info)
             grad_norm = torch.nn.utils.clip_grad_norm_(policy.trainable_parameters(),
                                                        cfg.max_grad_norm)
             opt.step()
@@ -224,4 +230,4 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
 
 
 __all__ = ["PPOConfig", "RolloutBuffer", "bootstrap_value", "collect_rollout", "compute_gae",
-           "ppo_update"]
+           "ppo_update", "record_step"]

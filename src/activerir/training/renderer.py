@@ -39,16 +39,17 @@ from activerir.models.checkpoint import (
     save_checkpoint,
     warm_start,
 )
-from activerir.models.distributed import (
+from activerir.models.fsrir import FSRIR, FSRIRConfig
+from activerir.models.losses import renderer_loss
+from activerir.training.distributed import (
     DistInfo,
+    all_gather,
     cleanup,
     device_for,
     init_distributed,
     unwrap,
     wrap_model,
 )
-from activerir.models.fsrir import FSRIR, FSRIRConfig
-from activerir.models.losses import renderer_loss
 from activerir.training.sampler import ContextSampler
 
 
@@ -243,14 +244,7 @@ def _dataset_hash(scenes: list[SceneData]) -> str:
 
 
 def _gather_sampler_states(sampler: ContextSampler, info: DistInfo) -> dict[str, object]:
-    state = sampler.state()
-    if not info.distributed:
-        return {"0": state}
-    import torch.distributed as dist
-
-    states: list[object] = [None] * info.world_size
-    dist.all_gather_object(states, state)
-    return {str(r): s for r, s in enumerate(states)}
+    return {str(r): s for r, s in enumerate(all_gather(sampler.state(), info))}
 
 
 def cmd_train_renderer(a: TrainRendererArgs) -> int:

@@ -5,7 +5,8 @@ Launched by ``torchrun`` (which sets RANK, WORLD_SIZE, LOCAL_RANK, MASTER_ADDR, 
 single-process :class:`DistInfo` and everything below degrades to the identity, so one
 training script serves both. Gradients are averaged by DistributedDataParallel (as in DD-PPO,
 Wijmans et al. 2020); a loss that is a mean over each rank's equal share of the batch then
-gives exactly the single-process gradient of the whole batch.
+gives exactly the single-process gradient of the whole batch. PPO, whose updates differ per
+rank in which parameters get gradients, averages them itself with :func:`all_reduce_mean`.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ from __future__ import annotations
 import os
 import socket
 from dataclasses import dataclass
+from typing import Any
 
 import torch
 import torch.distributed as dist
@@ -93,12 +95,21 @@ def shard(n: int, info: DistInfo) -> slice:
 
 
 def all_reduce_mean(x: torch.Tensor, info: DistInfo) -> torch.Tensor:
-    """Mean of ``x`` over ranks (a copy; for logging metrics or normalising advantages)."""
+    """``x`` averaged over ranks, in place (gradients, statistics), and returned; the
+    identity when not distributed."""
+    if info.distributed:
+        dist.all_reduce(x, op=dist.ReduceOp.SUM)
+        x /= info.world_size
+    return x
+
+
+def all_gather(obj: Any, info: DistInfo) -> list[Any]:
+    """Every rank's picklable ``obj`` (on every rank), in rank order."""
     if not info.distributed:
-        return x.clone()
-    y = x.detach().clone()
-    dist.all_reduce(y, op=dist.ReduceOp.SUM)
-    return y / info.world_size
+        return [obj]
+    out: list[Any] = [None] * info.world_size
+    dist.all_gather_object(out, obj)
+    return out
 
 
 def barrier(info: DistInfo) -> None:
