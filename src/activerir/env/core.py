@@ -25,7 +25,6 @@ from typing import Any
 
 import numpy as np
 
-from activerir.data.contexts import eval_targets
 from activerir.env.acoustic_model import AcousticModel, Context, Queries
 from activerir.env.config import EnvConfig
 from activerir.env.mapping import SAMPLED, VISITED, egocentric_crop, mark_views
@@ -354,6 +353,9 @@ class EpisodeBatch:
         n = taken if samples is None else samples
         if not 0 <= n <= taken:
             raise ValueError(f"samples={n}: episode {row} has {taken} samples")
+        # here, not at the top: data.contexts imports the model interface from env
+        from activerir.data.contexts import eval_targets
+
         sc = int(self.scene[row])
         scene = self.tables.scenes[sc].scene
         gt = self._eval_targets.get(sc)
