@@ -15,20 +15,24 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 from activerir.cliargs import add_dataclass_args, from_args
+from activerir.data.profiles import BuildConfig
 from activerir.io import to_jsonable
+
+#: build-data's --shard default: BuildConfig's (rank, world) as RANK/WORLD
+_SHARD = "/".join(map(str, BuildConfig.shard))
 
 
 @dataclass(frozen=True)
 class BuildDataArgs:
     """activerir build-data"""
 
-    split: str = "train"  # train, val or test
-    profile: str = "cpu"  # dataset profile: tiny, cpu or paper
-    root: str = "data"  # dataset root folder
-    num_scenes: int | None = None  # build only the first N scenes of the split
-    workers: int = 1  # scenes built in parallel (processes)
-    shard: str = "0/1"  # RANK/WORLD: build every WORLD-th scene starting at RANK
-    threads: int = 0  # engine threads per worker (0: cores / workers)
+    split: str = BuildConfig.split  # train, val or test
+    profile: str = BuildConfig.profile  # dataset profile: tiny, cpu or paper
+    root: str = BuildConfig.root  # dataset root folder
+    num_scenes: int | None = BuildConfig.num_scenes  # build only the first N scenes of the split
+    workers: int = BuildConfig.workers  # scenes built in parallel (processes)
+    shard: str = _SHARD  # RANK/WORLD: build every WORLD-th scene starting at RANK
+    threads: int = BuildConfig.threads  # engine threads per worker (0: cores / workers)
 
 
 @dataclass(frozen=True)
@@ -70,7 +74,7 @@ def _print_config(name: str, cfg: object) -> None:
 
 
 def cmd_build_data(a: BuildDataArgs) -> int:
-    from activerir.data.build import BuildConfig, build_split
+    from activerir.data.build import build_split
 
     try:
         rank, world = (int(x) for x in a.shard.split("/"))

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from activerir.env.config import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
+from activerir.env.config import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, EnvConfig
 from activerir.env.core import episode_starts
 
 
@@ -32,7 +32,8 @@ class Agent:
 
     name = "agent"
 
-    def __init__(self, time_budget: int = 200, sample_budget: int = 20,
+    def __init__(self, time_budget: int = EnvConfig.time_budget,
+                 sample_budget: int = EnvConfig.sample_budget,
                  seed: int | None = None) -> None:
         self.time_budget, self.sample_budget = time_budget, sample_budget
         self.rng = np.random.default_rng(seed)

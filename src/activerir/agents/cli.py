@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from activerir.agents import expand_agents
+from activerir.env.config import EnvConfig
 
 
 @dataclass(frozen=True)
@@ -18,8 +19,8 @@ class RolloutArgs:
     profile: str = "cpu"  # dataset profile: tiny, cpu or paper
     root: str = "data"  # dataset root
     seed: int = 0  # seed of the first episode
-    time_budget: int = 200  # T, steps per episode
-    sample_budget: int = 20  # N, echo samples per episode
+    time_budget: int = EnvConfig.time_budget  # T, steps per episode
+    sample_budget: int = EnvConfig.sample_budget  # N, echo samples per episode
     pictures: bool = True  # write a PNG per episode
     model: str = "nearest"  # reward/final-error model: nearest, default (committed FS-RIR), .pt
 

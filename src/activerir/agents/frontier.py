@@ -28,7 +28,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import breadth_first_order
 
 from activerir.agents.base import Agent
-from activerir.env.config import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
+from activerir.env.config import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, EnvConfig
 from activerir.env.mapping import crop_deltas
 
 #: lattice steps (d_col, d_row) of headings +x, +y, -x, -y in the start frame
@@ -56,7 +56,8 @@ class FrontierAgent(Agent):
 
     name = "frontier"
 
-    def __init__(self, time_budget: int = 200, sample_budget: int = 20,
+    def __init__(self, time_budget: int = EnvConfig.time_budget,
+                 sample_budget: int = EnvConfig.sample_budget,
                  seed: int | None = None, map_cell: float = 0.1, map_size: int = 64,
                  lattice_radius: int = 25, radius: float = 0.2) -> None:
         super().__init__(time_budget, sample_budget, seed)

@@ -14,32 +14,18 @@ import multiprocessing as mp
 import os
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
-from activerir.data.profiles import DataProfile, get_data_profile
+from activerir.data.profiles import BuildConfig, DataProfile, get_data_profile
 from activerir.data.scene_data import DATA_FORMAT_VERSION, DATA_KIND, SceneData
 from activerir.io import StaleFileError, config_hash, read_header, save_archive
 from activerir.scenes.splits import SceneSpec, split_specs
 
 #: bump when what a build writes changes meaning (forces a rebuild of old files)
 BUILD_VERSION = 2  # 2: generator v2 (room characters), low-noise eval ground truth
-
-
-@dataclass(frozen=True)
-class BuildConfig:
-    """One dataset build (``activerir build-data``)."""
-
-    split: str = "train"  # train, val or test
-    profile: str = "cpu"  # dataset profile: tiny, cpu or paper
-    root: str = "data"  # output folder
-    num_scenes: int | None = None  # build only the first N scenes of the split
-    workers: int = 1  # parallel scene builds (processes)
-    shard: tuple[int, int] = (0, 1)  # (rank, world): this process builds scenes[rank::world]
-    threads: int = 0  # engine threads per worker (0: cores / workers)
-    progress: bool = True  # show a progress bar
 
 
 def split_dir(root: str | Path, profile: str, split: str) -> Path:

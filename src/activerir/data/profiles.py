@@ -1,6 +1,8 @@
 """Dataset build profiles: ``tiny`` (tests), ``cpu`` (the default dataset), ``paper``.
 
-A profile is one typed config; the three presets differ only in their values.
+A profile is one typed config; the three presets differ only in their values. The build's own
+config (:class:`BuildConfig`, used by :mod:`activerir.data.build`) is here too, in a module
+light enough for the command line to take its defaults from.
 """
 
 from __future__ import annotations
@@ -43,6 +45,20 @@ DATA_PROFILES: dict[str, DataProfile] = {
     "paper": DataProfile("paper", spec_profile="paper", image_size=128, indirect_rays=1000,
                          num_eval_queries=60, num_pool_queries=1000, clean_renders=32),
 }
+
+
+@dataclass(frozen=True)
+class BuildConfig:
+    """One dataset build (``activerir build-data``)."""
+
+    split: str = "train"  # train, val or test
+    profile: str = "cpu"  # dataset profile: tiny, cpu or paper
+    root: str = "data"  # output folder
+    num_scenes: int | None = None  # build only the first N scenes of the split
+    workers: int = 1  # parallel scene builds (processes)
+    shard: tuple[int, int] = (0, 1)  # (rank, world): this process builds scenes[rank::world]
+    threads: int = 0  # engine threads per worker (0: cores / workers)
+    progress: bool = True  # show a progress bar
 
 
 def get_data_profile(name: str | DataProfile, **overrides: object) -> DataProfile:

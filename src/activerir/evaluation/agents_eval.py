@@ -41,8 +41,8 @@ class EvalAgentsArgs:
     model: str = "default"  # renderer: default (committed FS-RIR), nearest, or a .pt
     profile: str = "cpu"  # dataset profile
     root: str = "data"  # dataset root
-    time_budget: int = 200  # T
-    sample_budget: int = 20  # N
+    time_budget: int = EnvConfig.time_budget  # T
+    sample_budget: int = EnvConfig.sample_budget  # N
     seed: int = 0  # seed of the first episode
     num_scenes: int | None = None  # only the first N scenes of the split
     out: str = "results/agents_test"  # writes OUT.json, OUT.md and OUT.png

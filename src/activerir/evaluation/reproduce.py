@@ -27,6 +27,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from activerir.env.config import EnvConfig
 from activerir.io import save_figure_atomic, write_json_atomic, write_text_atomic
 
 REPORT_FORMAT_VERSION = 1
@@ -53,8 +54,8 @@ class ReproduceArgs:
     split: str = "test"  # split the episodes run on
     model: str = "default"  # renderer: default (committed FS-RIR), nearest, or a .pt
     episodes_per_scene: int = 8  # seeded episodes per scene and agent (Table I and II)
-    time_budget: int = 200  # T (quick: 40)
-    sample_budget: int = 20  # N (quick: 5)
+    time_budget: int = EnvConfig.time_budget  # T (quick: 40)
+    sample_budget: int = EnvConfig.sample_budget  # N (quick: 5)
     num_scenes: int | None = None  # only the first N scenes of the split
     context_sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80)  # Fig. 4's random contexts
     headroom: str = "results/headroom_test.json"  # a headroom report to include ('' = run it)

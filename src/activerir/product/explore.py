@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from activerir.data.scene_data import SceneData
+from activerir.env.config import EnvConfig
 from activerir.product.context_file import ExploredContext, RendererInfo
 from activerir.scenes.scene import Scene
 
@@ -29,8 +30,8 @@ class ExploreConfig:
     agent: str = "uniform"  # a baseline (uniform, frontier, random, ...) or a policy .pt
     profile: str = "tiny"  # dataset profile the scene belongs to (engine rays, image size)
     root: str = "data"  # dataset root searched for the scene's built entry
-    time_budget: int = 200  # T, steps of the episode
-    sample_budget: int = 20  # N, echo samples of the episode
+    time_budget: int = EnvConfig.time_budget  # T, steps of the episode
+    sample_budget: int = EnvConfig.sample_budget  # N, echo samples of the episode
     seed: int = 0  # seeds the start pose and the agent
     renderer: str = "default"  # the FS-RIR the context is for: default or a .pt
 
