@@ -35,7 +35,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -47,7 +46,6 @@ import torch
 from activerir.env.acoustic_model import AcousticModel
 from activerir.env.config import EnvConfig, RewardConfig
 from activerir.env.core import episode_starts
-from activerir.io import write_json_atomic
 from activerir.models.acoustic import acoustic_model_from_spec
 from activerir.models.checkpoint import rng_state, set_rng_state
 from activerir.models.policy import ActiveRIRPolicy, PolicyConfig, load_policy, save_policy
@@ -59,6 +57,7 @@ from activerir.training.ppo import (
     collect_rollout,
     ppo_update,
 )
+from activerir.training.runloop import RunLoop
 
 #: the paper's reward variants (Table II) as RewardConfig overrides
 REWARDS: dict[str, dict[str, Any]] = {
@@ -273,18 +272,6 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
             dist.broadcast(p, 0)
     warm_frozen_features(policy, env.tables)
 
-    writer = None
-    if info.is_main:
-        out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(out / "config.json", {
-            "args": asdict(a), "policy": asdict(policy.config), "ppo": asdict(ppo),
-            "env": asdict(cfg_env), "world_size": info.world_size,
-            "reward_model": type(model).__name__,
-            "train_scenes": env.tables.scene_ids})
-        from torch.utils.tensorboard import SummaryWriter
-
-        writer = SummaryWriter(str(out / "tb"))
-
     buf = RolloutBuffer.for_policy(ppo.rollout_steps, a.num_envs, policy,
                                    env.single_observation_space)
     gen = torch.Generator().manual_seed(a.seed * 1000 + info.rank)
@@ -304,13 +291,18 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
             state = policy.initial_state(a.num_envs)
             pending = np.zeros(a.num_envs, bool)
     stats = EpisodeStats(a.num_envs)
-    t_start = t_ckpt = time.monotonic()
+    run = RunLoop(info, out, {
+        "args": asdict(a), "policy": asdict(policy.config), "ppo": asdict(ppo),
+        "env": asdict(cfg_env), "world_size": info.world_size,
+        "reward_model": type(model).__name__, "train_scenes": env.tables.scene_ids},
+        desc="train-policy", unit="update", total=a.updates, initial=update,
+        progress=a.progress, max_minutes=a.max_minutes, checkpoint_minutes=a.checkpoint_minutes)
     steps_done = 0
 
     def run_totals() -> dict[str, Any]:
         """Steps, wall time and runs of every run that continued this one, up to now."""
         return {**totals, "steps": int(totals["steps"]) + steps_done,
-                "wall_s": float(totals["wall_s"]) + time.monotonic() - t_start}
+                "wall_s": float(totals["wall_s"]) + run.elapsed()}
 
     def extra_state() -> dict[str, Any]:
         """Run state for a checkpoint; collective (every rank calls it, rank 0 keeps it)."""
@@ -332,22 +324,8 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                "val_samples": float(np.mean([e["samples"] for e in eps])),
                "val_explored_area": float(np.mean([e["explored_area"] for e in eps]))}
         history.append(row)
-        if writer is not None:
-            for k, val in row.items():
-                if k != "update":
-                    writer.add_scalar(f"eval/{k[4:]}", val, update)
+        run.log({f"eval/{k[4:]}": val for k, val in row.items() if k != "update"}, update)
         return v
-
-    stop = {"flag": False}
-
-    def on_signal(signum, frame):  # noqa: ANN001, ARG001
-        stop["flag"] = True
-
-    old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
-    from tqdm import tqdm
-
-    bar = tqdm(total=a.updates, initial=update, desc="train-policy", unit="update",
-               disable=not (a.progress and info.is_main))
 
     def on_step(rew: np.ndarray, valid: np.ndarray, trunc: np.ndarray,
                 step_infos: dict[str, Any]) -> None:
@@ -358,7 +336,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                              explored_area=float(step_infos["explored_area"][i]))
 
     try:
-        while update < a.updates and not stop["flag"]:
+        while update < a.updates and not run.stop:
             policy.train()
             t_roll = time.monotonic()
             if teacher is not None:
@@ -375,16 +353,13 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                 last_value = bootstrap_value(policy, obs, state)
                 losses = ppo_update(policy, opt, buf, last_value, ppo, info, generator=gen)
             update += 1
-            bar.update()
-            if writer is not None:
+            run.bar.update()
+            if info.is_main:
                 ep = stats.pop()
-                for k, v in {**losses, **ep}.items():
-                    writer.add_scalar(k, v, update)
-                writer.add_scalar("perf/steps_per_s", steps_done / (time.monotonic() - t_start),
-                                  update)
-                writer.add_scalar("perf/rollout_s", rollout_s, update)
+                run.log({**losses, **ep, "perf/steps_per_s": steps_done / run.elapsed(),
+                         "perf/rollout_s": rollout_s}, update)
                 if "episode/return" in ep:
-                    bar.set_postfix_str(f"return {ep['episode/return']:.1f}")
+                    run.bar.set_postfix_str(f"return {ep['episode/return']:.1f}")
             if teacher is not None:
                 imitation_log.append({"update": update, **losses})
             if info.is_main and val_env is not None and (
@@ -396,42 +371,27 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                                                "history": history, "args": asdict(a),
                                                "env": asdict(cfg_env), "run": run_sig,
                                                "totals": run_totals()})
-                bar.write(f"update {update}: val final STFT L1 {v * 1e3:.3f}e-3 "
-                          f"(best {best_val * 1e3:.3f}e-3)")
-            if a.max_minutes and time.monotonic() - t_start > 60 * a.max_minutes:
-                stop["flag"] = True
+                run.bar.write(f"update {update}: val final STFT L1 {v * 1e3:.3f}e-3 "
+                              f"(best {best_val * 1e3:.3f}e-3)")
             # every rank takes part in a checkpoint (its state is gathered): rank 0 decides
-            due = torch.tensor([float(time.monotonic() - t_ckpt > 60 * a.checkpoint_minutes
-                                      or stop["flag"])])
-            stop_t = torch.tensor([float(stop["flag"])])
-            if info.distributed:
-                import torch.distributed as dist
-
-                dist.broadcast(due, 0)
-                dist.all_reduce(stop_t)
-                stop["flag"] = bool(stop_t.item())
-            if bool(due.item()) and update < a.updates and not stop["flag"]:
+            if run.checkpoint_due() and update < a.updates:
                 ex = extra_state()
                 if info.is_main:
                     save_policy(last, policy, ex, opt)
-                t_ckpt = time.monotonic()
+                run.checkpointed()
     finally:
-        bar.close()
+        run.bar.close()
         ex = extra_state()
         if info.is_main:
             save_policy(last, policy, ex, opt)
-        signal.signal(signal.SIGINT, old[0])
-        signal.signal(signal.SIGTERM, old[1])
-        if writer is not None:
-            writer.close()
+        run.close()
         cleanup(info)
     result = {"update": update, "best_val_final_error": best_val, "history": history,
               "stopped_early": update < a.updates,
-              "steps_per_s": steps_done / max(time.monotonic() - t_start, 1e-9),
-              "this_run": {"steps": steps_done, "wall_s": time.monotonic() - t_start},
+              "steps_per_s": steps_done / max(run.elapsed(), 1e-9),
+              "this_run": {"steps": steps_done, "wall_s": run.elapsed()},
               "totals": ex["totals"], "imitation": imitation_log}
-    if info.is_main:
-        write_json_atomic(out / "train_result.json", result)
+    run.write_result(result)
     return result
 
 

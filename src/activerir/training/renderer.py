@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import math
-import signal
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -31,7 +30,6 @@ from activerir.data.contexts import (
     random_context_indices,
 )
 from activerir.data.scene_data import SceneData
-from activerir.io import write_json_atomic
 from activerir.models.checkpoint import (
     check_compatible,
     load_checkpoint,
@@ -50,6 +48,7 @@ from activerir.training.distributed import (
     unwrap,
     wrap_model,
 )
+from activerir.training.runloop import RunLoop
 from activerir.training.sampler import ContextSampler
 
 
@@ -150,23 +149,13 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
     net = wrap_model(model, info)
     fsrir = unwrap(net)
 
-    writer = None
-    if info.is_main:
-        out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(out / "config.json", {"args": asdict(a), "model": asdict(fsrir.config),
-                                                "world_size": info.world_size,
-                                                "train_scenes": [d.scene_id for d in train],
-                                                "dataset_hash": _dataset_hash(train + val)})
-        from torch.utils.tensorboard import SummaryWriter
-
-        writer = SummaryWriter(str(out / "tb"))
-
-    stop = {"flag": False}
-
-    def on_signal(signum, frame):  # noqa: ANN001, ARG001
-        stop["flag"] = True
-
-    old = signal.signal(signal.SIGINT, on_signal), signal.signal(signal.SIGTERM, on_signal)
+    run = RunLoop(info, out, {"args": asdict(a), "model": asdict(fsrir.config),
+                              "world_size": info.world_size,
+                              "train_scenes": [d.scene_id for d in train],
+                              "dataset_hash": _dataset_hash(train + val)},
+                  desc="train-renderer", unit="step", total=a.steps, initial=step,
+                  progress=a.progress, max_minutes=a.max_minutes,
+                  checkpoint_minutes=a.checkpoint_minutes)
 
     def checkpoint(path: Path) -> None:
         states = _gather_sampler_states(sampler, info)
@@ -174,16 +163,11 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
             save_checkpoint(path, fsrir, opt, step, {"best_val": best_val, "sampler": states,
                                                      "args": asdict(a)})
 
-    from tqdm import tqdm
-
-    bar = tqdm(total=a.steps, initial=step, desc="train-renderer", unit="step",
-               disable=not (a.progress and info.is_main))
-    t_start = t_ckpt = time.monotonic()
     val_cache: dict[str, tuple] = {}
     seen, t_rate = 0, time.monotonic()
     history = []
     try:
-        while step < a.steps and not stop["flag"]:
+        while step < a.steps and not run.stop:
             batch = {k: v.to(device) for k, v in sampler.sample(a.batch).items()}
             target = batch.pop("target")
             net.train()
@@ -196,44 +180,36 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
             opt.step()
             step += 1
             seen += a.batch * info.world_size
-            bar.update()
-            if writer is not None and step % 20 == 0:
-                for k, v in terms.as_dict().items():
-                    writer.add_scalar(k, v, step)
+            run.bar.update()
+            if info.is_main and step % 20 == 0:
                 now = time.monotonic()
-                writer.add_scalar("perf/samples_per_s", seen / max(now - t_rate, 1e-9), step)
+                run.log({**terms.as_dict(),
+                         "perf/samples_per_s": seen / max(now - t_rate, 1e-9)}, step)
                 seen, t_rate = 0, now
-                bar.set_postfix_str(f"l1 {terms.as_dict()['losses/stft_l1'] * 1e3:.2f}e-3")
+                run.bar.set_postfix_str(f"l1 {terms.as_dict()['losses/stft_l1'] * 1e3:.2f}e-3")
             if step % a.val_every == 0 or step == a.steps:
                 if info.is_main:
                     v = validate(fsrir, val, a.val_context, cache=val_cache)
                     history.append({"step": step, "val_stft_l1": v})
-                    if writer is not None:
-                        writer.add_scalar("eval/val_stft_l1", v, step)
+                    run.log({"eval/val_stft_l1": v}, step)
                     if v < best_val:
                         best_val = v
                         save_checkpoint(best, fsrir, None, step, {"best_val": v,
                                                                   "args": asdict(a)})
-                    bar.write(f"step {step}: val STFT L1 {v * 1e3:.3f}e-3 "
-                              f"(best {best_val * 1e3:.3f}e-3)")
-            elapsed = time.monotonic() - t_start
-            if a.max_minutes and elapsed > 60 * a.max_minutes:
-                stop["flag"] = True
-            if time.monotonic() - t_ckpt > 60 * a.checkpoint_minutes:
+                    run.bar.write(f"step {step}: val STFT L1 {v * 1e3:.3f}e-3 "
+                                  f"(best {best_val * 1e3:.3f}e-3)")
+            # every rank takes part in a checkpoint (the samplers' states are gathered)
+            if run.checkpoint_due() and step < a.steps:
                 checkpoint(last)
-                t_ckpt = time.monotonic()
+                run.checkpointed()
     finally:
-        bar.close()
+        run.bar.close()
         checkpoint(last)
-        signal.signal(signal.SIGINT, old[0])
-        signal.signal(signal.SIGTERM, old[1])
-        if writer is not None:
-            writer.close()
+        run.close()
         cleanup(info)
     result = {"step": step, "best_val_stft_l1": best_val, "history": history,
               "stopped_early": step < a.steps}
-    if info.is_main:
-        write_json_atomic(out / "train_result.json", result)
+    run.write_result(result)
     return result
 
 
