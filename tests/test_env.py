@@ -340,6 +340,28 @@ def test_final_error_term_on_the_last_step(scenes, tables):
     assert finals[2] == pytest.approx(-env.core.errors[0].mean())
 
 
+def test_eval_error_is_the_papers_metric_for_any_prefix_of_the_context(scenes, tables):
+    """EpisodeBatch.eval_error, the final error rollout, eval-agents and train-policy report:
+    the model's STFT L1 on all the scene's evaluation queries against their low-noise ground
+    truth, given the first k samples (k = 0: predicting silence)."""
+    env = make_env(scenes, tables, time_budget=4, sample_budget=3)
+    env.reset(seed=0)
+    for _ in range(4):
+        info = env.step(FWD_S)[4]
+    scene = scenes[env.core.scene[0]]
+    idx = np.asarray(info["context"]["echo_index"])
+    model = env.acoustic_model
+    assert len(idx) == 3
+    for k in range(1, 4):
+        assert env.core.eval_error(0, model, k) == pytest.approx(
+            float(_query_errors_of(scene, idx[:k]).mean()), rel=1e-5)
+    assert env.core.eval_error(0, model) == env.core.eval_error(0, model, 3)
+    gt = 0.5 * (scene.eval_mag_a.astype(np.float32) + scene.eval_mag_b.astype(np.float32))
+    assert env.core.eval_error(0, model, 0) == pytest.approx(float(np.abs(gt).mean()), rel=1e-5)
+    with pytest.raises(ValueError, match="samples=4: episode 0 has 3 samples"):
+        env.core.eval_error(0, model, 4)
+
+
 def test_pose_noise_drifts_the_reading_reproducibly(scenes, tables):
     noise = {"sensor_xy": 0.05, "sensor_theta": 0.02, "actuation_xy": 0.05,
              "actuation_theta": 0.02}
