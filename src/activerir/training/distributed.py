@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 import socket
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Any
 
@@ -101,6 +102,18 @@ def all_reduce_mean(x: torch.Tensor, info: DistInfo) -> torch.Tensor:
         dist.all_reduce(x, op=dist.ReduceOp.SUM)
         x /= info.world_size
     return x
+
+
+def average_gradients(params: Iterable[torch.Tensor], info: DistInfo) -> None:
+    """Average the gradients of ``params`` over ranks (PPO and imitation, which run no DDP
+    wrapper); a parameter without a gradient on this rank (e.g. the echo encoder when no echo
+    was heard) counts as zeros, so every rank reduces every tensor in the same order."""
+    if not info.distributed:
+        return
+    for p in params:
+        if p.grad is None:
+            p.grad = torch.zeros_like(p)
+        all_reduce_mean(p.grad, info)
 
 
 def all_gather(obj: Any, info: DistInfo) -> list[Any]:

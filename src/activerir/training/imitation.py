@@ -27,7 +27,7 @@ import torch
 from activerir.env.core import EpisodeBatch, episode_starts
 from activerir.env.rewards import query_errors
 from activerir.models.policy import ActiveRIRPolicy
-from activerir.training.distributed import DistInfo, all_reduce_mean
+from activerir.training.distributed import DistInfo, average_gradients
 from activerir.training.ppo import OnStep, PPOConfig, RolloutBuffer, record_step
 
 TEACHERS = ("frontier", "oracle")
@@ -164,11 +164,7 @@ def imitation_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: R
             loss, acc = imitation_loss(policy, buf, order[start: start + per])
             opt.zero_grad(set_to_none=True)
             loss.backward()
-            if info.distributed:
-                for p in policy.trainable_parameters():
-                    if p.grad is None:
-                        p.grad = torch.zeros_like(p)
-                    all_reduce_mean(p.grad, info)
+            average_gradients(policy.trainable_parameters(), info)
             torch.nn.utils.clip_grad_norm_(policy.trainable_parameters(), cfg.max_grad_norm)
             opt.step()
             log.setdefault("losses/imitation", []).append(float(loss.detach()))

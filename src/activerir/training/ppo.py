@@ -23,7 +23,7 @@ import torch
 
 from activerir.env.core import episode_starts
 from activerir.models.policy import ActiveRIRPolicy
-from activerir.training.distributed import DistInfo, all_reduce_mean
+from activerir.training.distributed import DistInfo, all_reduce_mean, average_gradients
 
 
 @dataclass(frozen=True)
@@ -211,11 +211,7 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
             loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
             opt.zero_grad(set_to_none=True)
             loss.backward()
-            if info.distributed:
-                for p in policy.trainable_parameters():  # every rank reduces every tensor
-                    if p.grad is None:  # e.g. the echo encoder when no echo was heard
-                        p.grad = torch.zeros_like(p)
-                    all_reduce_mean(p.grad, info)
+            average_gradients(policy.trainable_parameters(), info)
             grad_norm = torch.nn.utils.clip_grad_norm_(policy.trainable_parameters(),
                                                        cfg.max_grad_norm)
             opt.step()
