@@ -521,16 +521,11 @@ class FSRIR(nn.Module):
         n = len(context)
         echo, rgb, depth = (np.asarray(a) for a in (context.echo_mag, context.rgb, context.depth))
         dev = next(self.parameters()).device
-        out = {
-            "ctx_echo": log_mag(torch.as_tensor(echo, dtype=torch.float32))[None].to(dev),
-            "ctx_pose": torch.as_tensor(context.poses, dtype=torch.float32)[None].to(dev),
-            "ctx_mask": torch.ones(1, n, dtype=torch.bool, device=dev),
-            "ctx_rgbd": None,
-        }
-        if cfg.use_visual:
-            out["ctx_rgbd"] = prepare_images(rgb, depth, cfg.image_size, cfg.max_depth)[None]
-            out["ctx_rgbd"] = out["ctx_rgbd"].to(dev)
-        return out
+        rgbd = (prepare_images(rgb, depth, cfg.image_size, cfg.max_depth)[None].to(dev)
+                if cfg.use_visual else None)
+        return {"ctx_echo": log_mag(torch.as_tensor(echo, dtype=torch.float32))[None].to(dev),
+                "ctx_pose": torch.as_tensor(context.poses, dtype=torch.float32)[None].to(dev),
+                "ctx_mask": torch.ones(1, n, dtype=torch.bool, device=dev), "ctx_rgbd": rgbd}
 
     def predict(self, context: Context, queries: Queries) -> np.ndarray:
         """(K, 2, F, T) float32 linear-magnitude spectrograms, one per query (eval, no grad)."""
