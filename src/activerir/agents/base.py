@@ -17,7 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from activerir.env.config import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
+from activerir.env.config import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, EnvConfig
+from activerir.env.core import episode_starts
 
 
 class Agent:
@@ -31,7 +32,8 @@ class Agent:
 
     name = "agent"
 
-    def __init__(self, time_budget: int = 200, sample_budget: int = 20,
+    def __init__(self, time_budget: int = EnvConfig.time_budget,
+                 sample_budget: int = EnvConfig.sample_budget,
                  seed: int | None = None) -> None:
         self.time_budget, self.sample_budget = time_budget, sample_budget
         self.rng = np.random.default_rng(seed)
@@ -54,7 +56,7 @@ class Agent:
             self._last_pose = np.zeros((b, 4), np.float32)
             self._last_motion = np.full(b, -1, np.int64)
             self.start_batch(b)
-        new = obs["time_left"][:, 0] >= 1.0
+        new = episode_starts(obs)
         self._t[new] = 0
         self._last_motion[new] = -1
         if new.any():
