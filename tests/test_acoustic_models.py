@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import torch
 
+from activerir.data.acoustic_model import AcousticModel, Context, Queries
 from activerir.data.contexts import context_from_indices, echo_mags, eval_queries
-from activerir.env.acoustic_model import AcousticModel, Context, Queries
 from activerir.models.acoustic import FSRIRModel, MeanEchoModel, NAFContextModel, scene_bounds
 from activerir.models.checkpoint import save_checkpoint
 from activerir.models.fsrir import FSRIR, FSRIRConfig

@@ -7,8 +7,8 @@ import json
 
 import numpy as np
 
+from activerir.data.acoustic_model import Queries
 from activerir.data.contexts import echo_mags, random_context_indices
-from activerir.env.acoustic_model import Queries
 from activerir.env.models import NearestEchoModel
 from activerir.env.rewards import query_errors
 from activerir.evaluation.headroom import farthest_point_indices, greedy_oracle_indices

@@ -23,12 +23,7 @@ TOP = 9  # cli.py / bench.py of any stage, and the top-level modules: cli, cliar
 ENTRY_POINTS = ("cli", "bench")
 
 #: Upward imports left on purpose, (importer, imported), each with why.
-KNOWN: set[tuple[str, str]] = {
-    # The model interface (Context, Queries, AcousticModel) lives in env/acoustic_model.py but
-    # data, models and evaluation use it. Moving it to a bottom-level module touches
-    # env/core.py, training/policy.py and agents/, which other work of issue 13 is changing.
-    ("activerir.data.contexts", "activerir.env.acoustic_model"),
-}
+KNOWN: set[tuple[str, str]] = set()
 
 
 def rank(module: str) -> int:

@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from activerir.acoustics.spectrogram import get_profile, log_mag, stft_mag
-from activerir.env.acoustic_model import AcousticModel, Context, Queries
+from activerir.data.acoustic_model import AcousticModel, Context, Queries
 from activerir.io import StaleFileError
 from activerir.models import (
     FSRIR,

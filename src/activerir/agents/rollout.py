@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 
 from activerir.agents import is_policy_path, make_agent
+from activerir.data.acoustic_model import AcousticModel
 from activerir.data.scene_data import SceneData
-from activerir.env.acoustic_model import AcousticModel
 from activerir.env.config import EnvConfig, action_name
 from activerir.env.environment import ActiveAcousticSamplingEnv
 from activerir.io import config_hash, save_figure_atomic, write_json_atomic, write_text_atomic

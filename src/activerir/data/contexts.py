@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from activerir.acoustics.spectrogram import stft_mag
+from activerir.data.acoustic_model import Context, Queries
 from activerir.data.scene_data import SceneData
-from activerir.env.acoustic_model import Context, Queries
 
 
 def echo_mags(d: SceneData) -> np.ndarray:

@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from activerir.env.acoustic_model import AcousticModel, Context, Queries
+from activerir.data.acoustic_model import AcousticModel, Context, Queries
 from activerir.env.config import EnvConfig
 from activerir.env.mapping import SAMPLED, VISITED, egocentric_crop, mark_views
 from activerir.env.pose import draw_noise, heading_theta, pose_observation, step_noise, wrap_angle
@@ -288,7 +288,7 @@ class EpisodeBatch:
         if not self._pending:
             return []
         assert self.model is not None, "deferred rewards come from the reward's model"
-        from activerir.env.acoustic_model import Queries
+        from activerir.data.acoustic_model import Queries
 
         pending, self._pending = self._pending, []
         contexts, queries, targets = [], [], []

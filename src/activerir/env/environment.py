@@ -19,8 +19,8 @@ import numpy as np
 from gymnasium import spaces
 
 from activerir.acoustics.spectrogram import LOG_EPS
+from activerir.data.acoustic_model import AcousticModel
 from activerir.data.scene_data import SceneData
-from activerir.env.acoustic_model import AcousticModel
 from activerir.env.config import NUM_ACTIONS, EnvConfig, PoseNoise, RewardConfig
 from activerir.env.core import EpisodeBatch, draw_start
 from activerir.env.mapping import MAP_CHANNELS

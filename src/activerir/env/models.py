@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from activerir.env.acoustic_model import Context, Queries
+from activerir.data.acoustic_model import Context, Queries
 
 
 @dataclass(frozen=True)

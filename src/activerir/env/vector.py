@@ -25,8 +25,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from activerir.data.acoustic_model import AcousticModel
 from activerir.data.scene_data import SceneData
-from activerir.env.acoustic_model import AcousticModel
 from activerir.env.config import NUM_ACTIONS, EnvConfig, PoseNoise, RewardConfig
 from activerir.env.core import draw_start
 from activerir.env.environment import (

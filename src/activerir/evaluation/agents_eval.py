@@ -23,7 +23,7 @@ import numpy as np
 
 from activerir.agents import expand_agents, is_policy_path, make_agent
 from activerir.agents.rollout import agent_label
-from activerir.env.acoustic_model import AcousticModel
+from activerir.data.acoustic_model import AcousticModel
 from activerir.env.config import EnvConfig
 from activerir.env.environment import ActiveAcousticSamplingEnv
 from activerir.io import config_hash, write_json_atomic, write_text_atomic

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from activerir.acoustics.spectrogram import stft_mag
+from activerir.data.acoustic_model import AcousticModel, Queries
 from activerir.data.contexts import (
     context_from_indices,
     echo_mags,
@@ -38,7 +39,6 @@ from activerir.data.contexts import (
     random_context_indices,
 )
 from activerir.data.scene_data import SceneData
-from activerir.env.acoustic_model import AcousticModel, Queries
 from activerir.env.rewards import query_errors
 from activerir.evaluation.renderer_eval import noise_floor, single_render_error
 from activerir.io import save_figure_atomic, write_json_atomic, write_text_atomic

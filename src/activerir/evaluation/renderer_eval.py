@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from activerir.acoustics.spectrogram import stft_l1, stft_mag
+from activerir.data.acoustic_model import AcousticModel, Context
 from activerir.data.contexts import (
     context_from_indices,
     echo_mags,
@@ -36,7 +37,6 @@ from activerir.data.contexts import (
     single_render_targets,
 )
 from activerir.data.scene_data import SceneData
-from activerir.env.acoustic_model import AcousticModel, Context
 
 #: builds the model for one scene (NAF is fitted per scene and per context)
 ModelFactory = Callable[[SceneData, Context | None], AcousticModel]

@@ -1,7 +1,7 @@
 """Acoustic renderers: FS-RIR (the few-shot transformer ActiveRIR uses), NAF (a per-scene
 neural acoustic field), their losses, baselines and checkpoints.
 
-Every renderer implements :class:`activerir.env.acoustic_model.AcousticModel`:
+Every renderer implements :class:`activerir.data.acoustic_model.AcousticModel`:
 ``predict(context, queries) -> (K, 2, F, T)`` linear magnitudes.
 """
 

@@ -1,6 +1,6 @@
 """The renderers as acoustic models: what the environment's reward and every evaluation call.
 
-Each class here implements :class:`activerir.env.acoustic_model.AcousticModel` (a
+Each class here implements :class:`activerir.data.acoustic_model.AcousticModel` (a
 ``spec_profile`` attribute and ``predict(context, queries) -> (K, 2, F, T)`` float32 linear
 magnitudes), on the CPU and without autograd:
 
@@ -25,8 +25,8 @@ import numpy as np
 import torch
 
 from activerir.acoustics.spectrogram import log_mag
+from activerir.data.acoustic_model import AcousticModel, Context, Queries
 from activerir.data.scene_data import SceneData
-from activerir.env.acoustic_model import AcousticModel, Context, Queries
 from activerir.models.baselines import MeanEchoModel
 from activerir.models.checkpoint import load_checkpoint
 from activerir.models.fsrir import FSRIR, check_context, check_profile, prepare_images

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from activerir.acoustics.spectrogram import get_profile
-from activerir.env.acoustic_model import Context, Queries
+from activerir.data.acoustic_model import Context, Queries
 
 
 class MeanEchoModel:

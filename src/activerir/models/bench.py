@@ -27,7 +27,7 @@ from collections.abc import Callable
 import numpy as np
 import torch
 
-from activerir.env.acoustic_model import Context, Queries
+from activerir.data.acoustic_model import Context, Queries
 from activerir.io import write_json_atomic
 from activerir.models.acoustic import FSRIRModel
 from activerir.models.baselines import MeanEchoModel

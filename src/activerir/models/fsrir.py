@@ -26,7 +26,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from activerir.acoustics.spectrogram import get_profile, log_mag
-from activerir.env.acoustic_model import Context, Queries
+from activerir.data.acoustic_model import Context, Queries
 from activerir.models.encoding import PoseEncoding, QueryGeometryEncoding, relative_pose5
 from activerir.models.resnet import NORMS, ResNet, norm2d
 from activerir.models.sight import SIGHT_DIM, horizon_scan, segment_sight

@@ -29,7 +29,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from activerir.acoustics.spectrogram import get_profile, log_mag
-from activerir.env.acoustic_model import Context, Queries
+from activerir.data.acoustic_model import Context, Queries
 from activerir.models.encoding import sinusoids
 
 

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from activerir.env.acoustic_model import Context
+from activerir.data.acoustic_model import Context
 from activerir.io import StaleFileError, load_archive, save_archive
 
 CONTEXT_KIND = "activerir-context"

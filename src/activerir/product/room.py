@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from activerir.env.acoustic_model import Queries
+from activerir.data.acoustic_model import Queries
 from activerir.product.context_file import ExploredContext, RendererInfo, file_digest
 from activerir.scenes.scene import Scene
 

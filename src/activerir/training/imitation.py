@@ -61,7 +61,7 @@ class OracleTeacher:
         self.min_gap = max(1, cfg.time_budget // (2 * cfg.sample_budget))
 
     def _errors(self, row: int, extra_view: int) -> np.ndarray:
-        from activerir.env.acoustic_model import Queries
+        from activerir.data.acoustic_model import Queries
 
         st = self.core.tables.scenes[self.core.scene[row]]
         pred = self.model.predict(self.core.context_of(row, extra_view),

@@ -43,7 +43,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from activerir.env.acoustic_model import AcousticModel
+from activerir.data.acoustic_model import AcousticModel
 from activerir.env.config import EnvConfig, RewardConfig
 from activerir.env.core import episode_starts
 from activerir.models.acoustic import acoustic_model_from_spec

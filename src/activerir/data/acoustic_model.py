@@ -1,4 +1,5 @@
-"""The acoustic-model interface the environment's reward and every evaluation use.
+"""The acoustic-model interface: what the environment's reward, the renderers and every evaluation
+exchange (a context of samples, query poses, predicted magnitudes).
 
 An acoustic model (a renderer) predicts linear-magnitude spectrograms of the RIRs at query
 poses from an audio-visual context. The environment ships :class:`NearestEchoModel`; the
