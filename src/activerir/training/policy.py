@@ -97,6 +97,8 @@ class TrainPolicyArgs:
     val_every: int = 25  # updates between validations (0: only at the end)
     val_episodes: int = 8  # validation episodes (seeded, the same every time)
     val_split: str = "val"  # split validated on
+    num_train_scenes: int | None = None  # use only the first N training scenes (all: None)
+    num_val_scenes: int | None = None  # validate on only the first N scenes of val_split
     checkpoint_minutes: float = 5.0  # minutes between last.pt checkpoints
     max_minutes: float = 0.0  # stop (with a checkpoint) after this many minutes (0: no limit)
     resume: bool = False  # continue from out/last.pt (its run settings must be this run's)
@@ -186,8 +188,21 @@ def _load_weights(policy: ActiveRIRPolicy, path: str) -> dict[str, Any]:
     return dict(raw["extra"].get("totals", {}))
 
 
-def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
+def _scenes(split: str, a: TrainPolicyArgs, n: int | None) -> list[Any]:
+    """The built scenes of ``split`` (the first ``n`` if given); never built on first use
+    here: a training run names its data."""
     from activerir.env.environment import load_scenes
+
+    if n is None:
+        return load_scenes(split, a.profile, a.root, None, build_missing=False)
+    from activerir.data.build import load_split
+
+    if n < 1:
+        raise ValueError(f"{n} {split} scenes: expected at least 1 (or leave it out: all)")
+    return load_split(split, a.profile, a.root, n)
+
+
+def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     from activerir.env.tables import build_env_tables
     from activerir.env.vector import ActiveAcousticSamplingVectorEnv
     from activerir.training.imitation import (
@@ -207,14 +222,14 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     cfg_env, ppo = a.env_config(), a.ppo()
     torch.manual_seed(a.seed * 1000 + info.rank)
 
-    train_scenes = load_scenes("train", a.profile, a.root, None, build_missing=False)
+    train_scenes = _scenes("train", a, a.num_train_scenes)
     model = acoustic_model_from_spec(a.model, train_scenes[0].spec_profile)
     env = ActiveAcousticSamplingVectorEnv(
         a.num_envs, config=cfg_env, acoustic_model=model,
         tables=build_env_tables(train_scenes, cfg_env))
     val_env = None
     if info.is_main and a.val_episodes > 0:
-        val_scenes = load_scenes(a.val_split, a.profile, a.root, None, build_missing=False)
+        val_scenes = _scenes(a.val_split, a, a.num_val_scenes)
         val_env = ActiveAcousticSamplingVectorEnv(
             a.val_episodes, config=cfg_env, acoustic_model=model,
             tables=build_env_tables(val_scenes, cfg_env))
