@@ -358,3 +358,13 @@ def test_regression_negative_threads_is_a_message_not_a_traceback() -> None:
     with pytest.raises(SystemExit) as exc:
         main(["train-policy", "--threads", "-1", "--profile", "tiny"])
     assert "--threads -1" in str(exc.value.code)
+
+
+def test_first_n_scenes_of_a_partly_built_split(tiny_root, tmp_path) -> None:
+    """``--num-train-scenes N`` trains on the split's first N scenes (a split whose later
+    scenes are not built yet); N < 1 is refused by name."""
+    run = train_policy(_args(tiny_root, tmp_path / "one", preset="tiny", updates=1,
+                             num_train_scenes=1, num_val_scenes=1))
+    assert run["update"] == 1
+    with pytest.raises(ValueError, match="0 train scenes: expected at least 1"):
+        train_policy(_args(tiny_root, tmp_path / "zero", preset="tiny", num_train_scenes=0))
