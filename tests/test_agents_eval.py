@@ -87,6 +87,14 @@ def test_agents_of_the_same_episodes_are_reused_and_stale_ones_run_again(tiny_ro
     write_json_atomic(out + ".json", first)
     kept = evaluate_agents(_args(tiny_root, agents="uniform", out=out), progress=False)
     assert kept["agents"]["uniform"]["episodes"][0]["final_error"] == -1.0
+    write_json_atomic(out + ".json", both)
+    other = str(tmp_path / "other")
+    picked = evaluate_agents(_args(tiny_root, agents="uniform,greedy", out=other,
+                                   reuse_from=out + ".json"), progress=False)
+    assert picked["reused"] == ["uniform", "greedy"]  # from the other run's file
+    with pytest.raises(ValueError, match="--reuse-from .*missing.json: no such file"):
+        evaluate_agents(_args(tiny_root, out=other, reuse_from=str(tmp_path / "missing.json")),
+                        progress=False)
     for change in ({"seed": 5}, {"sample_budget": 2}, {"reuse": False}):
         again = evaluate_agents(_args(tiny_root, agents="uniform", out=out, **change),
                                 progress=False)

@@ -47,6 +47,7 @@ class EvalAgentsArgs:
     num_scenes: int | None = None  # only the first N scenes of the split
     out: str = "results/agents_test"  # writes OUT.json, OUT.md and OUT.png
     reuse: bool = True  # keep the agents OUT.json holds for the same episodes, renderer, data
+    reuse_from: str = ""  # more eval-agents JSON files to keep agents from, comma-separated
 
 
 ORACLE = "oracle"
@@ -141,19 +142,26 @@ def agent_key(name: str) -> str:
 
 
 def _reusable(a: EvalAgentsArgs, key: str) -> dict[str, Any]:
-    """Agents of an earlier ``OUT.json`` of the same episodes (``episodes_key``), by
-    ``agent_key``; nothing if reuse is off, the file is missing, unreadable or of other
-    episodes (then every agent runs again)."""
-    path = Path(a.out).with_suffix(".json")
-    if not a.reuse or not path.exists():
+    """Agents of an earlier ``OUT.json`` (and of ``reuse_from``'s files) of the same episodes
+    (``episodes_key``), by ``agent_key``; a file that is missing, unreadable or of other
+    episodes gives none (its agents run again); nothing at all if reuse is off."""
+    if not a.reuse:
         return {}
-    try:
-        old = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return {}
-    if old.get("format_version") != REPORT_FORMAT_VERSION or old.get("episodes_key") != key:
-        return {}
-    return {r["agent_key"]: r for r in old.get("agents", {}).values() if "agent_key" in r}
+    found: dict[str, Any] = {}
+    extra = [Path(p) for p in a.reuse_from.split(",") if p]
+    for path in extra:
+        if not path.exists():
+            raise ValueError(f"--reuse-from {path}: no such file")
+    for path in [*extra, Path(a.out).with_suffix(".json")]:  # OUT.json's own last
+        try:
+            old = json.loads(path.read_text())
+        except (OSError, ValueError):
+            continue
+        if old.get("format_version") == REPORT_FORMAT_VERSION and \
+                old.get("episodes_key") == key:
+            found |= {r["agent_key"]: r for r in old.get("agents", {}).values()
+                      if "agent_key" in r}
+    return found
 
 
 def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
