@@ -103,3 +103,31 @@ def test_two_process_ddp_step_equals_one_process_on_the_whole_batch(tmp_path: Pa
     diff = max(float((half.state_dict()[n] - single.state_dict()[n]).abs().max())
                for n in start)
     assert diff > 1e-4
+
+
+def _renderer_worker(rank: int, port: int, args: dict, rng_out: str) -> None:
+    from activerir.training.renderer import TrainRendererArgs, train_renderer
+
+    torch.set_num_threads(1)
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
+                      WORLD_SIZE=str(WORLD), LOCAL_RANK=str(rank))
+    train_renderer(TrainRendererArgs(**args))
+    torch.save(torch.get_rng_state(), f"{rng_out}{rank}.pt")
+
+
+def test_regression_each_rank_resumes_its_own_rng_state(tiny_root, tmp_path: Path) -> None:
+    """train-renderer saved only rank 0's RNG states and every rank restored them on resume,
+    so under torchrun a resumed rank 1 drew rank 0's random numbers (issue 13). Two processes,
+    4 steps in one go against 2 + 2 resumed: each rank ends on its own uninterrupted state."""
+    base = dict(preset="tiny", data_profile="tiny", root=str(tiny_root), batch=2,
+                max_context=3, queries=4, val_every=0, progress=False, seed=3)
+    runs = {"whole": [dict(steps=4)], "cut": [dict(steps=2), dict(steps=4, resume=True)]}
+    for name, parts in runs.items():
+        for part in parts:
+            args = {**base, **part, "out": str(tmp_path / name)}
+            mp.spawn(_renderer_worker, args=(free_port(), args, str(tmp_path / f"{name}-rng")),
+                     nprocs=WORLD, join=True)
+    states = {(n, r): torch.load(tmp_path / f"{n}-rng{r}.pt") for n in runs for r in (0, 1)}
+    assert not torch.equal(states["whole", 0], states["whole", 1])  # the ranks differ
+    for r in (0, 1):
+        assert torch.equal(states["whole", r], states["cut", r]), r

@@ -34,7 +34,9 @@ from activerir.models.checkpoint import (
     check_compatible,
     load_checkpoint,
     resume,
+    rng_state,
     save_checkpoint,
+    set_rng_state,
     warm_start,
 )
 from activerir.models.fsrir import FSRIR, FSRIRConfig
@@ -70,7 +72,7 @@ class TrainRendererArgs:
     lr: float = 1e-4  # Adam learning rate
     grad_clip: float = 1.0  # gradient norm clip (0: off)
     seed: int = 0  # run seed
-    val_every: int = 500  # steps between validations
+    val_every: int = 500  # steps between validations (0: only at the end)
     val_context: int = 20  # context size used for validation
     checkpoint_minutes: float = 5.0  # minutes between last.pt checkpoints
     resume: bool = False  # continue from out/last.pt
@@ -103,6 +105,8 @@ def validate(model: FSRIR, scenes: list[SceneData], context: int, seed: int = 12
 
 
 def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
+    if a.val_every < 0:
+        raise ValueError(f"--val-every {a.val_every}: expected 0 (only at the end) or more")
     info: DistInfo = init_distributed()
     if a.threads:
         torch.set_num_threads(a.threads)
@@ -129,6 +133,11 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
         states = ckpt.extra.get("sampler", {})
         if str(info.rank) in states:
             sampler.load_state(states[str(info.rank)])
+        # resume() restored the saving process's RNG states; each rank takes back its own
+        # (checkpoints from before this key: every rank continues with rank 0's)
+        ranks_rng = ckpt.extra.get("rng_ranks", {})
+        if str(info.rank) in ranks_rng:
+            set_rng_state(ranks_rng[str(info.rank)])
     else:
         if a.context_sight not in ("on", "off", "preset"):
             raise ValueError(f"--context-sight {a.context_sight!r}: expected on, off or preset")
@@ -159,9 +168,10 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
 
     def checkpoint(path: Path) -> None:
         states = _gather_sampler_states(sampler, info)
+        rngs = {str(r): s for r, s in enumerate(all_gather(rng_state(), info))}
         if info.is_main:
             save_checkpoint(path, fsrir, opt, step, {"best_val": best_val, "sampler": states,
-                                                     "args": asdict(a)})
+                                                     "rng_ranks": rngs, "args": asdict(a)})
 
     val_cache: dict[str, tuple] = {}
     seen, t_rate = 0, time.monotonic()
@@ -187,7 +197,7 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
                          "perf/samples_per_s": seen / max(now - t_rate, 1e-9)}, step)
                 seen, t_rate = 0, now
                 run.bar.set_postfix_str(f"l1 {terms.as_dict()['losses/stft_l1'] * 1e3:.2f}e-3")
-            if step % a.val_every == 0 or step == a.steps:
+            if (a.val_every and step % a.val_every == 0) or step == a.steps:
                 if info.is_main:
                     v = validate(fsrir, val, a.val_context, cache=val_cache)
                     history.append({"step": step, "val_stft_l1": v})
