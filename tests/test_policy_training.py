@@ -368,3 +368,32 @@ def test_first_n_scenes_of_a_partly_built_split(tiny_root, tmp_path) -> None:
     assert run["update"] == 1
     with pytest.raises(ValueError, match="0 train scenes: expected at least 1"):
         train_policy(_args(tiny_root, tmp_path / "zero", preset="tiny", num_train_scenes=0))
+
+
+def test_published_fast_policy_refers_to_the_committed_renderers_encoders(tmp_path) -> None:
+    """A frozen-features policy's file was 2.8 MB, 2.4 of them a copy of the committed
+    FS-RIR's encoders: published, it keeps a digest of them instead and takes them from the
+    renderer on load; a policy whose encoders are another renderer's keeps its copy, and a
+    digest that no longer matches the committed renderer is refused by name."""
+    from activerir.models.acoustic import FSRIRModel
+    from activerir.models.policy import save_policy, slim_state
+    from activerir.models.pretrained import default_weights
+
+    policy = ActiveRIRPolicy(PolicyConfig.preset_config("fast"))
+    policy.load_frozen_encoders(FSRIRModel.load(default_weights()).model)
+    state, refs = slim_state(policy)
+    assert refs["frozen_from"] == "default" and not any(k.startswith("frozen.") for k in state)
+    save_policy(tmp_path / "slim.pt", policy, dict(refs), state_dict=state)
+    save_policy(tmp_path / "full.pt", policy, {})
+    assert (tmp_path / "slim.pt").stat().st_size < 0.3 * (tmp_path / "full.pt").stat().st_size
+    back, _ = load_policy(tmp_path / "slim.pt")
+    want = policy.state_dict()
+    assert all(torch.equal(want[k], v) for k, v in back.state_dict().items())
+    save_policy(tmp_path / "stale.pt", policy, {**refs, "frozen_digest": "0" * 16},
+                state_dict=state)
+    with pytest.raises(ValueError, match="digest 0000000000000000, the committed one"):
+        load_policy(tmp_path / "stale.pt")
+    with torch.no_grad():
+        next(policy.frozen.parameters()).add_(1.0)  # encoders of some other renderer
+    state, refs = slim_state(policy)
+    assert refs == {} and any(k.startswith("frozen.") for k in state)

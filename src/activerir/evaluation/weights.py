@@ -133,7 +133,7 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
     """Write the policy without its optimizer state, and a card: how it was trained (the
     run's resolved config), its validation history, and every agent's score in the report."""
     from activerir.agents.rollout import agent_label
-    from activerir.models.policy import load_policy, save_policy
+    from activerir.models.policy import load_policy, save_policy, slim_state
 
     ckpt = Path(a.checkpoint)
     policy, raw = load_policy(ckpt)
@@ -151,7 +151,8 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
     out = Path(a.out)
     # not the training state (every rank's episodes): the published file is for acting
     extra = {k: v for k, v in raw["extra"].items() if k != "ranks"}
-    save_policy(out, policy, extra)
+    state, refs = slim_state(policy)  # a frozen-features policy: the encoders by reference
+    save_policy(out, policy, extra | refs, state_dict=state)
     size = _checked_size(out, ckpt)
     args = raw["extra"].get("args", run_cfg.get("args", {}))
     command = "activerir train-policy " + " ".join(

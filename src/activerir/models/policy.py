@@ -385,14 +385,17 @@ POLICY_FORMAT_VERSION = 1
 
 
 def save_policy(path: str | Path, policy: ActiveRIRPolicy, extra: dict[str, Any],
-                optimizer: torch.optim.Optimizer | None = None) -> Path:
+                optimizer: torch.optim.Optimizer | None = None,
+                state_dict: dict[str, torch.Tensor] | None = None) -> Path:
     """Write a policy checkpoint atomically: kind, format version, config and its hash,
-    weights, optimizer state (optional) and JSON-able ``extra`` (training state, env config)."""
+    weights (``state_dict``, default all of the policy's), optimizer state (optional) and
+    JSON-able ``extra`` (training state, env config)."""
     from activerir.io import atomic_path, config_hash
 
     cfg = dataclasses.asdict(policy.config)
     raw = {"kind": POLICY_KIND, "format_version": POLICY_FORMAT_VERSION, "config": cfg,
-           "config_hash": config_hash(cfg), "state_dict": policy.state_dict(),
+           "config_hash": config_hash(cfg),
+           "state_dict": policy.state_dict() if state_dict is None else state_dict,
            "optimizer": None if optimizer is None else optimizer.state_dict(), "extra": extra}
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -401,16 +404,77 @@ def save_policy(path: str | Path, policy: ActiveRIRPolicy, extra: dict[str, Any]
     return path
 
 
+FROZEN_PREFIX = "frozen."
+
+
+def frozen_digest(policy: ActiveRIRPolicy) -> str:
+    """Digest of a frozen-features policy's encoder weights (which renderer they came from)."""
+    h = hashlib.sha256()
+    for k, v in sorted(policy.state_dict().items()):
+        if k.startswith(FROZEN_PREFIX):
+            h.update(k.encode())
+            h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+def slim_state(policy: ActiveRIRPolicy) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
+    """The policy's weights without a frozen-features policy's encoders (a copy of the
+    committed renderer's, most of its bytes), and how :func:`load_policy` finds them again:
+    ``{"frozen_from": "default", "frozen_digest": ...}``. Other policies, and frozen encoders
+    that are not the committed renderer's: all weights, {}."""
+    sd = policy.state_dict()
+    if policy.frozen is None:
+        return sd, {}
+    from activerir.models.acoustic import FSRIRModel
+    from activerir.models.pretrained import default_weights
+
+    weights, digest = default_weights(), frozen_digest(policy)
+    if weights is None:
+        return sd, {}
+    probe = ActiveRIRPolicy(policy.config)
+    try:
+        probe.load_frozen_encoders(FSRIRModel.load(weights).model)
+    except ValueError:  # another encoder architecture than the committed renderer's
+        return sd, {}
+    if frozen_digest(probe) != digest:  # encoders of another renderer: kept in the file
+        return sd, {}
+    return ({k: v for k, v in sd.items() if not k.startswith(FROZEN_PREFIX)},
+            {"frozen_from": "default", "frozen_digest": digest})
+
+
 def load_policy(path: str | Path) -> tuple[ActiveRIRPolicy, dict[str, Any]]:
     """(policy in eval mode, the raw checkpoint dict); StaleFileError for a corrupt file, one
-    of another kind or format version."""
+    of another kind or format version. A policy published without its frozen encoders
+    (:func:`slim_state`) takes them from the committed FS-RIR, which must be the renderer they
+    came from (ValueError naming both digests otherwise)."""
     from activerir.models.checkpoint import read_versioned
 
     raw = read_versioned(path, POLICY_KIND, POLICY_FORMAT_VERSION, "policy checkpoint")
     policy = ActiveRIRPolicy(policy_config_from_dict(raw["config"]))
-    policy.load_state_dict(raw["state_dict"])
+    slim = raw["extra"].get("frozen_from") if isinstance(raw.get("extra"), dict) else None
+    if slim is None:
+        policy.load_state_dict(raw["state_dict"])
+        return policy.eval(), raw
+    from activerir.models.acoustic import FSRIRModel
+    from activerir.models.pretrained import resolve_weights
+
+    weights = resolve_weights(slim)
+    if weights is None:
+        raise ValueError(f"{path}: its frozen encoders are the committed FS-RIR's, and this "
+                         "checkout has none")
+    policy.load_frozen_encoders(FSRIRModel.load(weights).model)
+    missing, unexpected = policy.load_state_dict(raw["state_dict"], strict=False)
+    if unexpected or any(not k.startswith(FROZEN_PREFIX) for k in missing):
+        raise ValueError(f"{path}: weights do not fit the policy config (missing "
+                         f"{[k for k in missing if not k.startswith(FROZEN_PREFIX)]}, "
+                         f"unexpected {unexpected})")
+    want, got = raw["extra"]["frozen_digest"], frozen_digest(policy)
+    if want != got:
+        raise ValueError(f"{path}: its frozen features came from an FS-RIR whose encoders have "
+                         f"digest {want}, the committed one ({weights}) has {got}; publish the "
+                         "policy again against this renderer, or train one for it")
     return policy.eval(), raw
 
 
-__all__ = ["OBS_KEYS", "ActiveRIRPolicy", "PolicyConfig", "load_policy",
-           "policy_config_from_dict", "save_policy"]
+__all__ = ["OBS_KEYS", "ActiveRIRPolicy", "PolicyConfig", "frozen_digest", "load_policy",
+           "policy_config_from_dict", "save_policy", "slim_state"]
