@@ -349,8 +349,9 @@ def cmd_eval_agents(a: EvalAgentsArgs) -> int:
     plot_curves(report, out.with_suffix(".png"))
     print(table)
     if report["reused"]:
-        print(f"reused from the earlier {out.with_suffix('.json')} (same episodes, renderer "
-              f"and data; --no-reuse runs them again): {', '.join(report['reused'])}")
+        print(f"reused from earlier reports ({out.with_suffix('.json')}, --reuse-from) of the "
+              "same episodes, renderer and data (--no-reuse runs them again): "
+              f"{', '.join(report['reused'])}")
     print(f"wrote {out.with_suffix('.json')}, .md and .png")
     print(json.dumps({k: v["final_error_mean"] for k, v in report["agents"].items()}))
     return 0
