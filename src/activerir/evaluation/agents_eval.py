@@ -26,7 +26,7 @@ from activerir.agents.rollout import agent_label
 from activerir.data.acoustic_model import AcousticModel
 from activerir.env.config import EnvConfig
 from activerir.env.environment import ActiveAcousticSamplingEnv
-from activerir.io import config_hash, write_json_atomic, write_text_atomic
+from activerir.io import config_hash, file_digest, write_json_atomic, write_text_atomic
 
 REPORT_FORMAT_VERSION = 1
 
@@ -100,16 +100,6 @@ def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int
             "final_error": float(errs[-1]), "curve": errs[taken].tolist()}
 
 
-def _file_digest(path: str | Path) -> str:
-    import hashlib
-
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:16]
-
-
 def episodes_key(a: EvalAgentsArgs, scenes: list[Any]) -> str:
     """What an agent's episodes depend on besides the agent: the seeded plan, the budgets,
     the renderer (its weights file's digest) and the scenes (their build hashes)."""
@@ -119,7 +109,7 @@ def episodes_key(a: EvalAgentsArgs, scenes: list[Any]) -> str:
     return config_hash({
         "plan": [a.split, a.profile, a.episodes_per_scene, a.seed, a.num_scenes],
         "budgets": [a.time_budget, a.sample_budget], "eval_format": REPORT_FORMAT_VERSION,
-        "model": _file_digest(weights) if weights is not None else a.model,
+        "model": file_digest(weights) if weights is not None else a.model,
         "scenes": [[d.scene_id, d.meta.get("config_hash"), d.meta.get("scene_digest")]
                    for d in scenes]})
 

@@ -13,7 +13,6 @@ saying to explore again); the renderer is checked when the context is loaded for
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,20 +20,12 @@ from typing import Any
 import numpy as np
 
 from activerir.data.acoustic_model import Context
-from activerir.io import StaleFileError, load_archive, save_archive
+from activerir.io import StaleFileError, file_digest, load_archive, save_archive
 
 CONTEXT_KIND = "activerir-context"
 CONTEXT_FORMAT_VERSION = 1
 ARRAYS = ("poses", "echo_mag", "rgb", "depth", "trajectory", "nodes")
 
-
-def file_digest(path: str | Path) -> str:
-    """The first 16 hex digits of a file's SHA-256 (identifies a renderer's weights)."""
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()[:16]
 
 
 @dataclass(frozen=True)
