@@ -37,13 +37,17 @@ def test_quick_report_has_both_tables_figures_and_claims(tiny_root, tmp_path, ca
     assert res["fig4"]["sizes"] == [1, 2, 5]
     assert res["fig4"]["stft_l1"][-1] < res["fig4"]["stft_l1"][0]
     assert set(res["headroom"]["ratios"]) >= {"oracle5_over_random5", "fsrir5_over_fsrir1"}
-    # the committed policy against each baseline, paired, with what the policy issue asks
-    (pol,) = res["policies"].values()
-    assert {"random", "forward", "greedy", "uniform", "frontier"} <= set(pol["paired"])
-    assert pol["ratio_to_random"] == pytest.approx(
-        pol["final_error_mean"] / res["table_i"]["random"])
-    for s in pol["paired"].values():
-        assert s["ci95_low"] <= s["mean"] <= s["ci95_high"] and s["episodes"] == 2
+    # each committed policy (the full reward's and the trained ablations') against each
+    # baseline, paired, with what the policy issue asks
+    from activerir.evaluation.reproduce import policy_weights
+
+    assert len(res["policies"]) == len(policy_weights("")) >= 1
+    for pol in res["policies"].values():
+        assert {"random", "forward", "greedy", "uniform", "frontier"} <= set(pol["paired"])
+        assert pol["ratio_to_random"] == pytest.approx(
+            pol["final_error_mean"] / res["table_i"]["random"])
+        for s in pol["paired"].values():
+            assert s["ci95_low"] <= s["mean"] <= s["ci95_high"] and s["episodes"] == 2
 
 
 def test_paired_statistics() -> None:
