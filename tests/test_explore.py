@@ -188,17 +188,22 @@ def test_griffin_lim_recovers_a_real_rir_from_its_magnitude_reproducibly(tiny_da
 # ----------------------------------------------------------------------------- acceptance 3
 def test_predicted_energy_map_follows_the_engines(explored_full: Path, tmp_path: Path) -> None:
     out = tmp_path / "map.png"
-    # a source amid the samples; over all 19 source nodes the median r is 0.88 and 17 of 19
-    # reach 0.8 with this context (BENCHMARKS.md). The engine's map averages 4 renders.
     assert run(["acoustic-map", "--context", explored_full, "--source=3.5,1.5", "--metric",
-                "energy", "--renders", 4, "--out", out]) == 0
+                "energy", "--renders", 4, "--every-source", "--out", out]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads(out.with_suffix(".json").read_text())
-    assert summary["nodes"] == 19 and summary["pearson_r"] >= 0.8, summary
+    assert summary["nodes"] == 19 and summary["pearson_r"] > 0.6, summary
     pred, eng = np.array(summary["predicted"]), np.array(summary["engine"])
     # energy falls with distance from the source in both maps
     d = np.linalg.norm(np.array(summary["node_xy"]) - [3.5, 1.5], axis=1)
     assert np.corrcoef(d, pred)[0, 1] < -0.5 and np.corrcoef(d, eng)[0, 1] < -0.5
+    # Acceptance 3, over every node of the graph as the source: one map's r moves by about
+    # +-0.02 between runs (the engine's 4 renders are Monte-Carlo draws), and single sources sit
+    # from 0.78 to 0.93 with this context, so the bound is on the median map (0.88 measured,
+    # BENCHMARKS.md "The explored acoustic model").
+    every = summary["every_source"]
+    assert every["sources"] == every["scored"] == 19, every
+    assert every["median"] >= 0.8 and every["share_r_ge_0.8"] >= 0.7, every
 
 
 def test_waveform_metric_map_is_finite_where_measurable(room) -> None:
@@ -285,6 +290,10 @@ def test_queries_outside_the_scene_or_inside_an_object_are_refused(room, explore
     with pytest.raises(SystemExit, match="--metric 'loudness': expected one of energy"):
         run(["acoustic-map", "--context", explored, "--source=2.5,2.5", "--metric", "loudness",
              "--out", tmp_path / "m.png"])
+    with pytest.raises(SystemExit, match="cannot go with --no-engine"):
+        run(["acoustic-map", "--context", explored, "--source=2.5,2.5", "--no-engine",
+             "--every-source", "--out", tmp_path / "m.png"])
+    assert not (tmp_path / "m.png").exists()
 
 
 @pytest.mark.parametrize(("kind", "match"), [

@@ -116,6 +116,22 @@ def compute_map(room: RoomAcoustics, source: Any, metric: str = "energy",
     return AcousticMap(metric, src, theta, nodes, values, truth, r)
 
 
+def every_source_r(room: RoomAcoustics, metric: str = "energy", heading_deg: float = 0.0,
+                   renders: int = 2) -> dict[str, Any]:
+    """Pearson r of the predicted against the engine's map with each navigation node in turn
+    as the source: how well the context's model holds over the whole scene, not one source."""
+    from tqdm import tqdm
+
+    nodes = tqdm(room.nodes, desc="every source", unit="map", disable=None)  # off if no tty
+    rs = np.array([compute_map(room, node, metric, heading_deg, True, renders).pearson_r
+                   for node in nodes], dtype=np.float64)
+    ok = rs[np.isfinite(rs)]
+    stats = ({"median": float(np.median(ok)), "mean": float(ok.mean()), "min": float(ok.min()),
+              "share_r_ge_0.8": float(np.mean(ok >= 0.8))} if ok.size else {})
+    return {"sources": len(rs), "scored": int(ok.size), **stats,
+            "r": [float(r) if np.isfinite(r) else None for r in rs]}
+
+
 def engine_map(room: RoomAcoustics, srcs: np.ndarray, rcvs: np.ndarray, metric: str,
                renders: int) -> np.ndarray:
     """The engine's value of ``metric`` at each query: energy of the mean magnitude of

@@ -45,6 +45,7 @@ class AcousticMapArgs:
     engine: bool = True  # also render the engine's map and the error map
     renders: int = 2  # engine renders averaged per node
     renderer: str | None = None  # FS-RIR to use (default: the one the context was made for)
+    every_source: bool = False  # also score the map of every node as the source (needs engine)
 
 
 @dataclass(frozen=True)
@@ -111,17 +112,25 @@ def cmd_render(a: RenderArgs) -> int:
 
 def cmd_acoustic_map(a: AcousticMapArgs) -> int:
     from activerir.io import write_json_atomic
-    from activerir.product.acoustic_map import check_metric, compute_map, plot_map
+    from activerir.product.acoustic_map import (check_metric, compute_map, every_source_r,
+                                                plot_map)
     from activerir.product.room import load_context
 
     if len(a.source) != 2:
         raise SystemExit(f"activerir acoustic-map: error: need --source X,Y, got {a.source}")
+    if a.every_source and not a.engine:
+        raise SystemExit("activerir acoustic-map: error: --every-source compares with the "
+                         "engine's maps; it cannot go with --no-engine")
     with _errors("acoustic-map"):
         check_metric(a.metric)
         room = load_context(a.context, a.renderer)
         amap = compute_map(room, a.source, a.metric, a.heading, a.engine, a.renders)
         path = plot_map(room, amap, a.out)
+        every = (every_source_r(room, a.metric, a.heading, a.renders) if a.every_source
+                 else None)
     summary = amap.summary() | {"figure": str(path)}
+    if every is not None:
+        summary["every_source"] = every
     write_json_atomic(Path(a.out).with_suffix(".json"), summary | {
         "node_xy": amap.nodes, "predicted": amap.predicted, "engine": amap.engine})
     print(json.dumps(summary))
