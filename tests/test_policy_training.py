@@ -397,3 +397,84 @@ def test_published_fast_policy_refers_to_the_committed_renderers_encoders(tmp_pa
         next(policy.frozen.parameters()).add_(1.0)  # encoders of some other renderer
     state, refs = slim_state(policy)
     assert refs == {} and any(k.startswith("frozen.") for k in state)
+
+
+# ------------------------------------------------------------------------------ the guide
+def test_guide_hints_frontiers_motion_from_observations_only(tiny_root) -> None:
+    from activerir.agents.frontier import FrontierAgent
+    from activerir.agents.guide import HINT_KEY, GuidedVectorEnv
+
+    env, _ = _teacher_env(tiny_root, num_envs=3)
+    guided = GuidedVectorEnv(env, seed=5)
+    frontier = FrontierAgent(12, 3, seed=5, map_cell=env.config.map_cell,
+                             map_size=env.config.map_size)
+    obs, infos = guided.reset(seed=0)
+    hinted, taken = [], []
+    for _ in range(30):  # across two autoresets
+        action = np.asarray(frontier.act({k: v for k, v in obs.items() if k != HINT_KEY},
+                                         infos))
+        hinted.append(obs[HINT_KEY].argmax(1))
+        taken.append(action // 2)
+        assert np.allclose(obs[HINT_KEY].sum(1), 1.0)  # one-hot
+        obs, _, _, _, infos = guided.step(action)
+    # following its hints is being the frontier agent: the same motions, step for step
+    assert np.array_equal(np.array(hinted), np.array(taken))
+    assert len(np.unique(np.array(taken))) == 3  # it turned both ways and went forward
+
+
+def test_guided_policy_needs_its_hint_and_learns_to_follow_it(tiny_root, tmp_path) -> None:
+    from activerir.agents import make_agent
+    from activerir.agents.guide import GuidedVectorEnv
+    from activerir.env.environment import ActiveAcousticSamplingEnv
+    from activerir.training.distributed import DistInfo
+    from activerir.training.imitation import (
+        collect_teacher_rollout,
+        imitation_loss,
+        imitation_update,
+        make_teacher,
+    )
+    from activerir.training.ppo import PPOConfig, RolloutBuffer
+
+    env, model = _teacher_env(tiny_root)
+    policy = ActiveRIRPolicy(PolicyConfig.preset_config("tiny-guided"))
+    with pytest.raises(ValueError, match="reads observation 'hint', which these observations "
+                                         "lack"):
+        policy.inputs(env.reset(seed=0)[0])
+
+    def accuracy(guided: bool, updates: int) -> float:
+        torch.manual_seed(0)
+        pol = ActiveRIRPolicy(PolicyConfig.preset_config("tiny-guided" if guided else "tiny"))
+        e = GuidedVectorEnv(env, seed=0) if guided else env
+        teacher = make_teacher("frontier", e, model, seed=0)
+        opt = torch.optim.Adam(pol.trainable_parameters(), lr=3e-3)
+        bufs = []
+        for i in range(updates + 1):
+            buf = RolloutBuffer.for_policy(12, e.num_envs, pol, env.single_observation_space)
+            obs, infos = e.reset(seed=100 * i)
+            collect_teacher_rollout(e, pol, teacher, buf, obs, pol.initial_state(4),
+                                    np.zeros(4, bool), infos)
+            bufs.append(buf)
+        for buf in bufs[1:]:
+            imitation_update(pol, opt, buf, PPOConfig(rollout_steps=12, epochs=8,
+                                                      minibatches=1), DistInfo())
+        with torch.no_grad():
+            _, acc = imitation_loss(pol, bufs[0])  # held out
+        return float(acc)
+
+    guided, plain = accuracy(True, 5), accuracy(False, 5)
+    print("held-out imitation accuracy of frontier, guided / plain:", guided, plain)
+    assert guided > plain + 0.1 and guided > 0.5
+    # a guided checkpoint acts through make_agent in a single environment, its planner fed
+    # from the observations and the collisions of info
+    train_policy(_args(tiny_root, tmp_path / "run", preset="tiny-guided", imitate="frontier",
+                       updates=2, rollout_steps=6))
+    res = train_policy(_args(tiny_root, tmp_path / "run", preset="tiny-guided",
+                             imitate="frontier", updates=3, rollout_steps=6,
+                             resume=True))  # new episodes: the guide's maps are not saved
+    assert res["update"] == 3
+    single = ActiveAcousticSamplingEnv("test", "tiny", data_root=tiny_root, time_budget=10)
+    obs, info = single.reset(seed=0)
+    agent = make_agent(str(tmp_path / "run" / "last.pt"), single.config, seed=1)
+    for _ in range(10):
+        obs, _, _, trunc, info = single.step(agent.act(obs, info))
+    assert trunc

@@ -47,7 +47,7 @@ def make_agent(name: str, config: EnvConfig | None = None, seed: int | None = No
     """A baseline by name, or a trained policy given as its checkpoint path (``*.pt``), set
     up for an environment of ``config`` (budgets, map geometry)."""
     if is_policy_path(name):
-        return PolicyAgent.load(name, seed=seed)
+        return PolicyAgent.load(name, seed=seed, config=config)
     if name not in BASELINES:
         raise ValueError(f"unknown agent {name!r}; available: {', '.join(BASELINES)} or a "
                          "policy checkpoint (.pt) from activerir train-policy")

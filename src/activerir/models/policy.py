@@ -33,7 +33,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from activerir.env.config import NUM_ACTIONS
+from activerir.env.config import MOTIONS, NUM_ACTIONS
 from activerir.models.encoding import sinusoids
 from activerir.models.resnet import ResNet, norm2d
 
@@ -44,6 +44,8 @@ FROZEN_OBS_KEYS = ("rgb", "depth", "map", "echo", "pose", "time_left", "samples_
 #: what a frozen-features policy's network reads (and its rollout buffer stores) instead of
 #: rgb, depth and echo: the frozen view feature, and the echo feature plus a "heard" flag
 FROZEN_INPUT_KEYS = ("view_feat", "map", "echo_feat", "pose", "time_left", "samples_left")
+#: the guide's observation (:mod:`activerir.agents.guide`), and the guides a policy can read
+HINT_KEY, GUIDES = "hint", ("none", "frontier")
 
 
 @dataclass(frozen=True)
@@ -81,6 +83,11 @@ class PolicyConfig:
     per pooled cell)"""
     map_widths: tuple[int, int] = (16, 32)
     """channels of the ``pooled`` map encoder's two convolutions"""
+    guide: str = "none"
+    """``none`` (the paper's observations) or ``frontier``: the policy also reads ``hint``, the
+    one-hot motion a frontier planner on the agent's own map would take
+    (:mod:`activerir.agents.guide`), fed to the fused layer and, through a linear layer
+    initialised at zero, straight to the action logits; beyond the paper"""
 
     def __post_init__(self) -> None:
         if len(self.widths) != len(self.blocks):
@@ -92,16 +99,25 @@ class PolicyConfig:
             raise ValueError(f"map_encoder {self.map_encoder!r}: expected 'resnet' or 'pooled'")
         if self.map_grid < 4:
             raise ValueError(f"map_grid {self.map_grid}: expected >= 4 cells")
+        if self.guide not in GUIDES:
+            raise ValueError(f"guide {self.guide!r}: expected one of {', '.join(GUIDES)}")
+
+    @property
+    def guided(self) -> bool:
+        return self.guide != "none"
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
-        """The environment observation keys this policy reads."""
-        return FROZEN_OBS_KEYS if self.features == "frozen" else OBS_KEYS
+        """The observation keys this policy reads (``hint``: added by the guide, not the
+        environment)."""
+        keys = FROZEN_OBS_KEYS if self.features == "frozen" else OBS_KEYS
+        return (*keys, HINT_KEY) if self.guided else keys
 
     @property
     def input_keys(self) -> tuple[str, ...]:
         """The keys of :meth:`ActiveRIRPolicy.inputs` (what the network and the buffer hold)."""
-        return FROZEN_INPUT_KEYS if self.features == "frozen" else OBS_KEYS
+        keys = FROZEN_INPUT_KEYS if self.features == "frozen" else OBS_KEYS
+        return (*keys, HINT_KEY) if self.guided else keys
 
     @classmethod
     def preset_config(cls, name: str, **overrides: object) -> PolicyConfig:
@@ -116,6 +132,8 @@ class PolicyConfig:
                               hidden=32, features="frozen", map_encoder="pooled",
                               map_widths=(8, 16)),
         }
+        presets["fast-guided"] = {**presets["fast"], "guide": "frontier"}
+        presets["tiny-guided"] = {**presets["tiny-fast"], "guide": "frontier"}
         if name not in presets:
             raise ValueError(f"unknown policy preset {name!r}; known: {', '.join(presets)}")
         return cls(preset=name, **{**presets[name], **overrides})  # type: ignore[arg-type]
@@ -255,13 +273,18 @@ class ActiveRIRPolicy(nn.Module):
         self.register_buffer("freqs", torch.tensor(cfg.pose_freqs, dtype=torch.float32),
                              persistent=False)
         pose_dim = 2 * 2 * len(cfg.pose_freqs) + 2
-        feat = 3 * cfg.widths[-1] + pose_dim + 2
+        hint_dim = len(MOTIONS) if cfg.guided else 0
+        feat = 3 * cfg.widths[-1] + pose_dim + 2 + hint_dim
         self.fuse = nn.Sequential(nn.Linear(feat, cfg.fuse_dim), nn.ReLU(inplace=True))
         self.gru = nn.GRU(cfg.fuse_dim, cfg.hidden)
         self.actor = nn.Linear(cfg.hidden, NUM_ACTIONS)
         self.critic = nn.Linear(cfg.hidden, 1)
         nn.init.orthogonal_(self.actor.weight, gain=0.01)  # near-uniform first policy
         nn.init.zeros_(self.actor.bias)
+        self.hint_actor: nn.Linear | None = None
+        if cfg.guided:  # the hint straight to the logits; zero: the first policy ignores it
+            self.hint_actor = nn.Linear(hint_dim, NUM_ACTIONS, bias=False)
+            nn.init.zeros_(self.hint_actor.weight)
 
     def trainable_parameters(self) -> list[nn.Parameter]:
         """The parameters an optimizer updates (not the frozen encoders')."""
@@ -283,8 +306,16 @@ class ActiveRIRPolicy(nn.Module):
         """The network's inputs (``config.input_keys``) from batched environment observations
         (arrays with a leading (N,) axis): the observations themselves, or for frozen
         features the cached view and echo features in place of rgb, depth and echo."""
+        hint = {}
+        if self.config.guided:
+            if HINT_KEY not in obs:
+                raise ValueError(f"policy guided by {self.config.guide!r} reads observation "
+                                 f"{HINT_KEY!r}, which these observations lack: wrap the env in "
+                                 "activerir.agents.guide.GuidedVectorEnv, or act through "
+                                 "PolicyAgent")
+            hint = {HINT_KEY: torch.as_tensor(np.asarray(obs[HINT_KEY], np.float32))}
         if self.frozen is None:
-            return {k: torch.as_tensor(np.asarray(obs[k])) for k in OBS_KEYS}
+            return {**{k: torch.as_tensor(np.asarray(obs[k])) for k in OBS_KEYS}, **hint}
         echo = np.asarray(obs["echo"], np.float32)  # (N, 2, F, T) zeros if none was heard
         heard = np.abs(echo.reshape(len(echo), -1)).max(axis=1) > 0  # (N,)
         e = torch.zeros(len(echo), self.frozen.dim + 1)  # (N, dim + 1): feature, heard flag
@@ -295,7 +326,7 @@ class ActiveRIRPolicy(nn.Module):
                "echo_feat": e}
         for k in ("map", "pose", "time_left", "samples_left"):
             out[k] = torch.as_tensor(np.asarray(obs[k]))
-        return out
+        return {**out, **hint}
 
     def input_space(self, obs_space: Any) -> dict[str, tuple[tuple, np.dtype]]:
         """Shapes and dtypes of :meth:`inputs` for one environment's ``Dict`` space."""
@@ -305,6 +336,8 @@ class ActiveRIRPolicy(nn.Module):
                 space[k] = ((self.frozen.dim,), np.dtype(np.float32))  # type: ignore[union-attr]
             elif k == "echo_feat":
                 space[k] = ((self.frozen.dim + 1,), np.dtype(np.float32))  # type: ignore[union-attr]
+            elif k == HINT_KEY:
+                space[k] = ((len(MOTIONS),), np.dtype(np.float32))
             else:
                 space[k] = (obs_space[k].shape, obs_space[k].dtype)
         return space
@@ -327,8 +360,10 @@ class ActiveRIRPolicy(nn.Module):
             v = self.rgb_enc(rgb)
         pose = obs["pose"].to(torch.float32)  # (N, 4) x, y, sin, cos
         p = torch.cat([sinusoids(pose[:, :2], self.freqs), pose[:, 2:]], dim=-1)
-        extra = torch.cat([obs["time_left"], obs["samples_left"]], dim=-1).to(torch.float32)
-        return self.fuse(torch.cat([v, self.map_enc(occ), a, p, extra], -1))
+        extra = [obs["time_left"].to(torch.float32), obs["samples_left"].to(torch.float32)]
+        if self.config.guided:
+            extra.append(obs[HINT_KEY].to(torch.float32))
+        return self.fuse(torch.cat([v, self.map_enc(occ), a, p, *extra], -1))
 
     def forward(self, obs: dict[str, torch.Tensor], state: torch.Tensor, starts: torch.Tensor
                 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
@@ -361,7 +396,10 @@ class ActiveRIRPolicy(nn.Module):
             outs.append(out)
             t = end
         y = torch.cat(outs)  # (L, B, hidden)
-        return self.actor(y), self.critic(y)[..., 0], h[0]
+        logits = self.actor(y)
+        if self.hint_actor is not None:
+            logits = logits + self.hint_actor(obs[HINT_KEY].to(torch.float32))
+        return logits, self.critic(y)[..., 0], h[0]
 
     @torch.no_grad()
     def act(self, obs: dict[str, torch.Tensor], state: torch.Tensor, starts: torch.Tensor,

@@ -75,7 +75,7 @@ REWARDS: dict[str, dict[str, Any]] = {
 class TrainPolicyArgs:
     """activerir train-policy"""
 
-    preset: str = "cpu"  # policy preset: cpu, paper, fast (frozen features), tiny, tiny-fast
+    preset: str = "cpu"  # cpu, paper, fast, fast-guided (beyond the paper), tiny(-fast, -guided)
     reward: str = "activerir"  # reward (Table II names: see the module docstring)
     model: str = "default"  # reward renderer: default (committed FS-RIR), nearest, or a .pt
     reference_error: float | None = None  # rescale rA by 8e-3 / this (see RewardConfig)
@@ -233,13 +233,20 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
         val_env = ActiveAcousticSamplingVectorEnv(
             a.val_episodes, config=cfg_env, acoustic_model=model,
             tables=build_env_tables(val_scenes, cfg_env))
+    policy_cfg = PolicyConfig.preset_config(a.preset)
+    if policy_cfg.guided:  # the guide's hint is an observation of the policy's (see guide.py)
+        from activerir.agents.guide import GuidedVectorEnv
+
+        env = GuidedVectorEnv(env, seed=a.seed * 1000 + info.rank)
+        if val_env is not None:
+            val_env = GuidedVectorEnv(val_env, seed=10_000)
     teacher = make_teacher(a.imitate, env, model, seed=a.seed * 1000 + info.rank) \
         if a.imitate else None
     # the same rewards, computed in batches at the end of each rollout (EpisodeBatch.
     # flush_acoustic); the final-error term needs them at once
     env.core.defer_acoustic = a.defer_rewards and teacher is None and cfg_env.reward.final == 0
 
-    policy = ActiveRIRPolicy(PolicyConfig.preset_config(a.preset))
+    policy = ActiveRIRPolicy(policy_cfg)
     if policy.frozen is not None:
         policy.load_frozen_encoders(_frozen_source(model, a.model))
     warm_totals = _load_weights(policy, a.init_from) if a.init_from else {}
@@ -301,7 +308,8 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
         obs = env.set_state(rank_state["env"])
         state = torch.as_tensor(rank_state["gru"]).clone()
         pending = np.asarray(rank_state["pending"], bool).copy()
-        if teacher is not None:  # a teacher's own maps are not saved: new episodes
+        if teacher is not None or policy_cfg.guided:  # a teacher's or guide's maps are not
+            # saved: new episodes
             obs, infos = env.reset(seed=(a.seed * 1000 + info.rank) * a.num_envs + update)
             state = policy.initial_state(a.num_envs)
             pending = np.zeros(a.num_envs, bool)

@@ -1,0 +1,85 @@
+"""A frontier planner's next motion as an extra observation of the policy (beyond the paper).
+
+A policy with ``PolicyConfig.guide = "frontier"`` also reads ``hint``: the one-hot (3,) motion
+that :class:`~activerir.agents.frontier.FrontierAgent` would take now, planned on the map the
+agent has built from its own observations (its map crops and pose readings; nothing
+privileged). The policy still chooses every action; the hint only makes good navigation easy
+to learn, so that training can spend its few steps on *when* to sample.
+
+:class:`FrontierGuide` keeps the planner's per-episode maps; :class:`GuidedVectorEnv` adds the
+hint to a vector env's observations (training), and
+:class:`~activerir.agents.policy.PolicyAgent` adds it itself (evaluation, ``explore``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from activerir.env.config import MOTIONS
+from activerir.models.policy import HINT_KEY
+
+
+class FrontierGuide:
+    """Frontier's next motion for each of B episodes, as a (B, 3) float32 one-hot.
+
+    Call :meth:`hints` with every observation of the episodes (batched) and the step's infos
+    (for ``collision``), then :meth:`taken` with the actions actually taken, so the planner's
+    collision bookkeeping follows the policy's moves rather than its own proposals.
+    """
+
+    def __init__(self, time_budget: int, sample_budget: int, map_cell: float, map_size: int,
+                 seed: int | None = None) -> None:
+        from activerir.agents.frontier import FrontierAgent
+
+        self.planner = FrontierAgent(time_budget, sample_budget, seed, map_cell=map_cell,
+                                     map_size=map_size)
+
+    @classmethod
+    def for_env(cls, cfg: Any, seed: int | None = None) -> FrontierGuide:
+        """A guide for an environment of config ``cfg`` (an ``EnvConfig``)."""
+        return cls(cfg.time_budget, cfg.sample_budget, cfg.map_cell, cfg.map_size, seed)
+
+    def hints(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None
+              ) -> np.ndarray:
+        """(B, 3) one-hot of the planner's motion for batched observations ``obs``."""
+        motion = np.asarray(self.planner.act(obs, info), np.int64).reshape(-1) // 2
+        out = np.zeros((len(motion), len(MOTIONS)), np.float32)
+        out[np.arange(len(motion)), motion] = 1.0
+        return out
+
+    def taken(self, actions: np.ndarray) -> None:
+        """The actions (B,) the episodes took after the last :meth:`hints`."""
+        motions = np.asarray(actions, np.int64).reshape(-1) // 2
+        if len(motions) == len(self.planner._last_motion):
+            self.planner._last_motion = motions.copy()
+
+
+class GuidedVectorEnv:
+    """A vector env whose observations also carry :data:`HINT_KEY` (a :class:`FrontierGuide`'s
+    hint); everything else is the wrapped env's."""
+
+    def __init__(self, env: Any, seed: int | None = None) -> None:
+        self.env = env
+        self.guide = FrontierGuide.for_env(env.config, seed)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.env, name)
+
+    def reset(self, **kwargs: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        obs, infos = self.env.reset(**kwargs)
+        return {**obs, HINT_KEY: self.guide.hints(obs, None)}, infos
+
+    def step(self, actions: np.ndarray) -> tuple[Any, ...]:
+        self.guide.taken(actions)
+        obs, rew, term, trunc, infos = self.env.step(actions)
+        return {**obs, HINT_KEY: self.guide.hints(obs, infos)}, rew, term, trunc, infos
+
+    def set_state(self, state: Any) -> dict[str, np.ndarray]:
+        """The wrapped env's state; the guide's maps are not saved, so callers start new
+        episodes after it (as with a teacher)."""
+        return self.env.set_state(state)
+
+
+__all__ = ["HINT_KEY", "FrontierGuide", "GuidedVectorEnv"]
