@@ -478,3 +478,17 @@ def test_guided_policy_needs_its_hint_and_learns_to_follow_it(tiny_root, tmp_pat
     for _ in range(10):
         obs, _, _, trunc, info = single.step(agent.act(obs, info))
     assert trunc
+
+
+def test_critic_warmup_leaves_the_actor_as_it_was(tiny_root, tmp_path) -> None:
+    imitated = tmp_path / "bc" / "last.pt"
+    train_policy(_args(tiny_root, tmp_path / "bc", imitate="frontier", updates=2))
+    train_policy(_args(tiny_root, tmp_path / "warm", init_from=str(imitated), updates=2,
+                       critic_warmup=2))
+    before, warm = _params(imitated), _params(tmp_path / "warm" / "last.pt")
+    changed = {k for k in before if not torch.equal(before[k], warm[k])}
+    assert changed == {"critic.weight", "critic.bias"}, changed
+    train_policy(_args(tiny_root, tmp_path / "ppo", init_from=str(imitated), updates=3,
+                       critic_warmup=2))  # the third update trains everything
+    after = _params(tmp_path / "ppo" / "last.pt")
+    assert not torch.equal(before["actor.weight"], after["actor.weight"])

@@ -13,6 +13,22 @@ from activerir.env.core import episode_starts
 from activerir.models.policy import HINT_KEY, ActiveRIRPolicy, load_policy
 
 
+_LOADED: dict[tuple[str, int, int], ActiveRIRPolicy] = {}
+
+
+def _loaded(path: str | Path) -> ActiveRIRPolicy:
+    """The policy of checkpoint ``path``, loaded once per version of the file: agents of one
+    evaluation share it (it is only read), and a frozen-features policy its feature cache."""
+    p = Path(path).resolve()
+    st = p.stat()
+    key = (str(p), st.st_mtime_ns, st.st_size)
+    if key not in _LOADED:
+        for old in [k for k in _LOADED if k[0] == key[0]]:
+            del _LOADED[old]  # the file changed
+        _LOADED[key] = load_policy(p)[0]
+    return _LOADED[key]
+
+
 class PolicyAgent:
     """Acts with a policy checkpoint from ``activerir train-policy``; single or batched.
 
@@ -42,8 +58,8 @@ class PolicyAgent:
         geometry, for a guided policy's planner; default: ``EnvConfig()``)."""
         from activerir.agents.rollout import agent_label
 
-        policy, _ = load_policy(path)
-        return cls(policy, seed, deterministic, name=agent_label(str(path)), config=config)
+        return cls(_loaded(path), seed, deterministic, name=agent_label(str(path)),
+                   config=config)
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None
             ) -> int | np.ndarray:

@@ -91,6 +91,7 @@ class TrainPolicyArgs:
     clip: float = PPOConfig.clip  # PPO clip
     entropy_coef: float = PPOConfig.entropy_coef  # entropy bonus
     reward_scale: float = PPOConfig.reward_scale  # rewards are multiplied by this for learning
+    critic_warmup: int = 0  # first updates train only the critic's head (after --init-from)
     time_budget: int = EnvConfig.time_budget  # T
     sample_budget: int = EnvConfig.sample_budget  # N
     seed: int = 0  # run seed
@@ -113,7 +114,8 @@ class TrainPolicyArgs:
     def ppo(self) -> PPOConfig:
         return PPOConfig(rollout_steps=self.rollout_steps, epochs=self.epochs,
                          minibatches=self.minibatches, lr=self.lr, clip=self.clip,
-                         entropy_coef=self.entropy_coef, reward_scale=self.reward_scale)
+                         entropy_coef=self.entropy_coef, reward_scale=self.reward_scale,
+                         critic_warmup=self.critic_warmup)
 
     def env_config(self) -> EnvConfig:
         if self.reward not in REWARDS:
@@ -374,7 +376,8 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                 losses = imitation_update(policy, opt, buf, ppo, info, generator=gen)
             else:
                 last_value = bootstrap_value(policy, obs, state)
-                losses = ppo_update(policy, opt, buf, last_value, ppo, info, generator=gen)
+                losses = ppo_update(policy, opt, buf, last_value, ppo, info, generator=gen,
+                                    critic_only=update < ppo.critic_warmup)
             update += 1
             run.bar.update()
             if info.is_main:

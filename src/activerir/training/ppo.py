@@ -56,6 +56,10 @@ class PPOConfig:
     reward_scale: float = 0.01
     """rewards are multiplied by this before learning (the paper's weights give returns in the
     hundreds; the value head learns scaled returns)"""
+    critic_warmup: int = 0
+    """the first this many updates train the critic's head alone (the actor, and everything it
+    reads, unchanged): for PPO from an imitated policy, whose critic has never been trained
+    and would otherwise steer the first updates with noise advantages; beyond the paper"""
 
     def __post_init__(self) -> None:
         if self.rollout_steps < 1 or self.epochs < 1 or self.minibatches < 1:
@@ -177,8 +181,10 @@ def bootstrap_value(policy: ActiveRIRPolicy, obs: dict[str, np.ndarray], state: 
 
 def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: RolloutBuffer,
                last_value: torch.Tensor, cfg: PPOConfig, info: DistInfo,
-               generator: torch.Generator | None = None) -> dict[str, float]:
-    """PPO epochs over one rollout; returns mean losses and statistics (``losses/...``)."""
+               generator: torch.Generator | None = None, critic_only: bool = False
+               ) -> dict[str, float]:
+    """PPO epochs over one rollout; returns mean losses and statistics (``losses/...``).
+    ``critic_only``: only the critic's head learns, from the value loss (a warm-up)."""
     adv, ret = compute_gae(buf.rewards * cfg.reward_scale, buf.values, buf.dones,
                            last_value, cfg.gamma, cfg.gae_lambda)
     valid = buf.valid.to(torch.float32)
@@ -210,7 +216,13 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
             entropy = (-(logp_all.exp() * logp_all).sum(-1) * m).sum() / n
             loss = policy_loss + cfg.value_coef * value_loss - cfg.entropy_coef * entropy
             opt.zero_grad(set_to_none=True)
-            loss.backward()
+            if critic_only:  # gradients reach the critic's head alone (Adam skips None)
+                grads = torch.autograd.grad(cfg.value_coef * value_loss,
+                                            list(policy.critic.parameters()))
+                for p, g in zip(policy.critic.parameters(), grads, strict=True):
+                    p.grad = g
+            else:
+                loss.backward()
             average_gradients(policy.trainable_parameters(), info)
             grad_norm = torch.nn.utils.clip_grad_norm_(policy.trainable_parameters(),
                                                        cfg.max_grad_norm)
