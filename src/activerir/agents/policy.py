@@ -12,7 +12,6 @@ from activerir.env.config import EnvConfig
 from activerir.env.core import episode_starts
 from activerir.models.policy import HINT_KEY, ActiveRIRPolicy, load_policy
 
-
 _LOADED: dict[tuple[str, int, int], ActiveRIRPolicy] = {}
 
 

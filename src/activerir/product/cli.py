@@ -112,8 +112,7 @@ def cmd_render(a: RenderArgs) -> int:
 
 def cmd_acoustic_map(a: AcousticMapArgs) -> int:
     from activerir.io import write_json_atomic
-    from activerir.product.acoustic_map import (check_metric, compute_map, every_source_r,
-                                                plot_map)
+    from activerir.product.acoustic_map import check_metric, compute_map, every_source_r, plot_map
     from activerir.product.room import load_context
 
     if len(a.source) != 2:
