@@ -75,7 +75,7 @@ def test_privileged_oracle_follows_frontier_and_reads_the_ground_truth(tiny_root
 def test_agents_of_the_same_episodes_are_reused_and_stale_ones_run_again(tiny_root,
                                                                          tmp_path) -> None:
     """An earlier OUT.json's agents are kept when the episodes, renderer and data are the
-    same; other budgets, seeds or --no-reuse run every agent again."""
+    same; other budgets, seeds, pose noise or --no-reuse run every agent again."""
     out = str(tmp_path / "agents")
     first = evaluate_agents(_args(tiny_root, agents="uniform", out=out), progress=False)
     write_json_atomic(out + ".json", first)
@@ -95,8 +95,21 @@ def test_agents_of_the_same_episodes_are_reused_and_stale_ones_run_again(tiny_ro
     with pytest.raises(ValueError, match="--reuse-from .*missing.json: no such file"):
         evaluate_agents(_args(tiny_root, out=other, reuse_from=str(tmp_path / "missing.json")),
                         progress=False)
-    for change in ({"seed": 5}, {"sample_budget": 2}, {"reuse": False}):
+    for change in ({"seed": 5}, {"sample_budget": 2}, {"reuse": False}, {"pose_noise": True}):
         again = evaluate_agents(_args(tiny_root, agents="uniform", out=out, **change),
                                 progress=False)
         assert again["reused"] == [] and again["agents"]["uniform"]["episodes"][0][
             "final_error"] > 0, change
+
+
+def test_pose_noise_moves_a_map_reading_agent_and_is_seeded(tiny_root, tmp_path) -> None:
+    """Frontier plans on the map it pastes at its pose readings: noisy readings change its
+    episodes; the same seeds give the same noisy episodes."""
+    def run(noise: bool) -> list[dict]:
+        return evaluate_agents(_args(tiny_root, agents="frontier", pose_noise=noise,
+                                     time_budget=30, out=str(tmp_path / f"n{noise}")),
+                               progress=False)["agents"]["frontier"]["episodes"]
+
+    clean, noisy, again = run(False), run(True), run(True)
+    assert noisy == again
+    assert [e["curve"] for e in clean] != [e["curve"] for e in noisy]

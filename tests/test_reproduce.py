@@ -48,6 +48,18 @@ def test_quick_report_has_both_tables_figures_and_claims(tiny_root, tmp_path, ca
             pol["final_error_mean"] / res["table_i"]["random"])
         for s in pol["paired"].values():
             assert s["ci95_low"] <= s["mean"] <= s["ci95_high"] and s["episodes"] == 2
+    # the robustness row: the same episodes with pose and actuation noise, paired
+    nz = res["pose_noise"]
+    assert "## Pose and actuation noise" in text and nz["noise"]["actuation_xy"] > 0
+    assert nz["paired"]["episodes"] == res["episodes_per_agent"]
+    assert nz["paired"]["mean"] == pytest.approx(nz["noisy"] - nz["clean"])
+    # best and worst episodes drawn; run again, each repeats the evaluation's episode
+    pics = res["episode_pictures"]
+    assert set(pics) == {"best", "worst"}
+    assert pics["best"]["final_error"] <= pics["worst"]["final_error"]
+    for e in pics.values():
+        assert (out / e["file"]).read_bytes()[:4] == b"\x89PNG" and f"({e['file']})" in text
+        assert e["rerun_final_error"] == pytest.approx(e["final_error"], rel=1e-5)
 
 
 def test_paired_statistics() -> None:

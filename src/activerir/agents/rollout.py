@@ -39,10 +39,11 @@ def agent_label(agent_name: str) -> str:
 
 
 def run_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int,
-                model: AcousticModel) -> dict[str, Any]:
-    """One episode of a fresh ``agent_name`` agent, seeded ``seed``; its record."""
+                model: AcousticModel, scene_id: str | None = None) -> dict[str, Any]:
+    """One episode of a fresh ``agent_name`` agent, seeded ``seed`` (in scene ``scene_id``
+    if given, as eval-agents' episodes); its record."""
     agent = make_agent(agent_name, env.config, seed=seed)
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed, options={"scene_id": scene_id} if scene_id else None)
     steps: list[dict[str, Any]] = []
     poses = [info["true_pose"].tolist()]
     truncated = False

@@ -24,7 +24,7 @@ import numpy as np
 from activerir.agents import expand_agents, is_policy_path, make_agent
 from activerir.agents.rollout import agent_label
 from activerir.data.acoustic_model import AcousticModel
-from activerir.env.config import EnvConfig
+from activerir.env.config import EnvConfig, PoseNoise
 from activerir.env.environment import ActiveAcousticSamplingEnv
 from activerir.io import config_hash, file_digest, write_json_atomic, write_text_atomic
 
@@ -48,6 +48,7 @@ class EvalAgentsArgs:
     out: str = "results/agents_test"  # writes OUT.json, OUT.md and OUT.png
     reuse: bool = True  # keep the agents OUT.json holds for the same episodes, renderer, data
     reuse_from: str = ""  # more eval-agents JSON files to keep agents from, comma-separated
+    pose_noise: bool = False  # noisy pose readings and actuation (PoseNoise.default_noisy)
 
 
 ORACLE = "oracle"
@@ -106,12 +107,13 @@ def episodes_key(a: EvalAgentsArgs, scenes: list[Any]) -> str:
     from activerir.models.pretrained import resolve_weights
 
     weights = resolve_weights(a.model) if a.model != "nearest" else None
+    noise = {"pose_noise": asdict(PoseNoise.default_noisy())} if a.pose_noise else {}
     return config_hash({
         "plan": [a.split, a.profile, a.episodes_per_scene, a.seed, a.num_scenes],
         "budgets": [a.time_budget, a.sample_budget], "eval_format": REPORT_FORMAT_VERSION,
         "model": file_digest(weights) if weights is not None else a.model,
         "scenes": [[d.scene_id, d.meta.get("config_hash"), d.meta.get("scene_digest")]
-                   for d in scenes]})
+                   for d in scenes], **noise})
 
 
 def agent_key(name: str) -> str:
@@ -166,7 +168,8 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
         raise ValueError(f"episodes_per_scene={a.episodes_per_scene}: expected at least 1")
     scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
     model = acoustic_model_from_spec(a.model, scenes[0].spec_profile)
-    cfg = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget)
+    cfg = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget,
+                    pose_noise=PoseNoise.default_noisy() if a.pose_noise else PoseNoise())
     env = ActiveAcousticSamplingEnv(a.split, a.profile, scenes=scenes, acoustic_model=model,
                                     config=cfg, tables=build_env_tables(scenes, cfg))
     plan = [(a.seed + i, scenes[i % len(scenes)].scene_id)

@@ -60,6 +60,8 @@ class ReproduceArgs:
     context_sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80)  # Fig. 4's random contexts
     headroom: str = "results/headroom_test.json"  # a headroom report to include ('' = run it)
     weights_dir: str = ""  # where policy-<reward>.pt live ('' = the committed assets)
+    reuse_from: str = ""  # eval-agents JSON files whose agents of the same episodes are kept
+    pose_noise: bool = True  # also evaluate the ActiveRIR policy with pose and actuation noise
     progress: bool = True  # show progress bars
 
 
@@ -122,11 +124,20 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
                                episodes_per_scene=a.episodes_per_scene, model=a.model,
                                profile=a.profile, root=a.root, num_scenes=a.num_scenes,
                                time_budget=a.time_budget, sample_budget=a.sample_budget,
-                               out=str(out / "agents"))
+                               out=str(out / "agents"), reuse_from=a.reuse_from)
     report = evaluate_agents(eval_args, progress=a.progress)
     write_json_atomic(out / "agents.json", report)
     plot_curves(report, out / "fig3_error_vs_step.png")
     by_reward = {r: _label(report, str(p), labels) for r, p in weights.items()}
+    policy = by_reward.get("activerir")
+    noise = None
+    if a.pose_noise and policy is not None:  # the paper's robustness row, the same episodes
+        noisy = evaluate_agents(replace(eval_args, agents=str(weights["activerir"]),
+                                        out=str(out / "agents_noisy"), pose_noise=True),
+                                progress=a.progress)
+        write_json_atomic(out / "agents_noisy.json", noisy)
+        noise = _noise_row(report, noisy, policy)
+    pictures = _extreme_episodes(a, report, policy, weights, scenes, out) if policy else {}
 
     # Fig. 4: the renderer with uniformly random samples against context size
     name, factory = model_factory(a.model, scenes[0].spec_profile)
@@ -136,7 +147,6 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     sizes = [int(r["context_size"]) for r in curve["rows"]]
     errors = [float(r["stft_l1_mean"]) for r in curve["rows"]]
     best = min(report["agents"], key=lambda n: report["agents"][n]["final_error_mean"])
-    policy = by_reward.get("activerir")
     match_level = report["agents"][policy or best]["final_error_mean"]
     fig4 = _plot_fig4(sizes, errors, report, out / "fig4_random_samples.png")
 
@@ -152,14 +162,57 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
         "fig4": {"sizes": sizes, "stft_l1": errors, "level_agent": policy or best,
                  "random_samples_to_match": samples_to_match(sizes, errors, match_level)},
         "headroom": headroom, "best_agent": best, "activerir_agent": policy,
+        "pose_noise": noise, "episode_pictures": pictures,
     }
     results["seconds"] = time.perf_counter() - t0
     write_json_atomic(out / "results.json", results)
     text = _readme(results, agents_table(report), paired_table(report), a, given)
     write_text_atomic(out / "README.md", text)
     results["files"] = [str(p) for p in (out / "README.md", fig4,
-                                         out / "fig3_error_vs_step.png")]
+                                         out / "fig3_error_vs_step.png")] + [
+        str(out / e["file"]) for e in pictures.values()]
     return results
+
+
+def _noise_row(clean: dict[str, Any], noisy: dict[str, Any], policy: str) -> dict[str, Any]:
+    """The policy's final error without and with pose noise over the same episodes, and the
+    paired difference (noisy - clean) with its 95% confidence interval."""
+    from activerir.evaluation.agents_eval import paired_stats
+
+    both = {"agents": {"clean": clean["agents"][policy],
+                       "noisy": next(iter(noisy["agents"].values()))}}
+    return {"agent": policy, "clean": both["agents"]["clean"]["final_error_mean"],
+            "noisy": both["agents"]["noisy"]["final_error_mean"],
+            "noise": noisy["config"]["pose_noise"],
+            "paired": paired_stats(both, "noisy", "clean")}
+
+
+def _extreme_episodes(a: ReproduceArgs, report: dict[str, Any], policy: str,
+                      weights: dict[str, Path], scenes: list[Any], out: Path
+                      ) -> dict[str, Any]:
+    """The ActiveRIR policy's best and worst test episodes (final error) run again, seeded
+    as in the evaluation, and drawn: ``episode_best.png`` and ``episode_worst.png``."""
+    from activerir.agents.rollout import run_episode, save_picture
+    from activerir.env.environment import ActiveAcousticSamplingEnv
+    from activerir.env.tables import build_env_tables
+    from activerir.models.acoustic import acoustic_model_from_spec
+
+    eps = report["agents"][policy]["episodes"]
+    model = acoustic_model_from_spec(a.model, scenes[0].spec_profile)
+    cfg = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget)
+    env = ActiveAcousticSamplingEnv(a.split, a.profile, scenes=scenes, acoustic_model=model,
+                                    config=cfg, tables=build_env_tables(scenes, cfg))
+    found = {}
+    for which, ep in (("best", min(eps, key=lambda e: e["final_error"])),
+                      ("worst", max(eps, key=lambda e: e["final_error"]))):
+        record = run_episode(env, str(weights["activerir"]), ep["seed"], model, ep["scene_id"])
+        path = out / f"episode_{which}.png"
+        save_picture(env, record, path)
+        found[which] = {"file": path.name, "scene_id": ep["scene_id"], "seed": ep["seed"],
+                        "final_error": ep["final_error"],
+                        "rerun_final_error": record["final_error"],
+                        "explored_area": record["explored_area"]}
+    return found
 
 
 def _label(report: dict[str, Any], spec: str, labels: dict[str, str]) -> str:
@@ -288,6 +341,24 @@ def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,
               "| random samples | " + " | ".join(str(s) for s in f4["sizes"]) + " |",
               "|---|" + "---|" * len(f4["sizes"]),
               "| STFT L1 | " + " | ".join(f"{e * 1e3:.2f}" for e in f4["stft_l1"]) + " |", ""]
+    nz = r.get("pose_noise")
+    if nz is not None:
+        p = nz["paired"]
+        lines += ["## Pose and actuation noise", "",
+                  f"{nz['agent']} over the same episodes with noisy pose readings and "
+                  f"actuation ({', '.join(f'{k} {v:.4g}' for k, v in nz['noise'].items())}; "
+                  "metres and radians): final STFT L1 "
+                  f"{nz['clean'] * 1e3:.3f} -> {nz['noisy'] * 1e3:.3f}e-3 (the paper: 8.08 -> "
+                  f"8.10); noisy minus clean, paired: {p['mean'] * 1e3:+.3f}e-3, 95% CI "
+                  f"[{p['ci95_low'] * 1e3:+.3f}, {p['ci95_high'] * 1e3:+.3f}].", ""]
+    pics = r.get("episode_pictures") or {}
+    if pics:
+        lines += ["## ActiveRIR's best and worst test episodes", ""]
+        for which, e in pics.items():
+            lines += [f"{which.capitalize()}: {e['scene_id']}, seed {e['seed']}, final STFT L1 "
+                      f"{e['final_error'] * 1e3:.3f}e-3 (run again for the picture: "
+                      f"{e['rerun_final_error'] * 1e3:.3f}e-3), {e['explored_area']:.0f} m² "
+                      "explored.", "", f"![{which} episode]({e['file']})", ""]
     if r["headroom"] is not None:
         lines += ["## Headroom", "", "| ratio | measured |", "|---|---|"]
         lines += [f"| {k} | {v:.3f} |" for k, v in r["headroom"]["ratios"].items()]
