@@ -461,9 +461,17 @@ def test_guided_policy_needs_its_hint_and_learns_to_follow_it(tiny_root, tmp_pat
             _, acc = imitation_loss(pol, bufs[0])  # held out
         return float(acc)
 
+    # untrained, it follows the hint with probability e^2 / (e^2 + 2) (the prior)
+    obs, _ = GuidedVectorEnv(env, seed=0).reset(seed=0)
+    o = policy.inputs(obs)
+    logits, _, _ = policy({k: v[None] for k, v in o.items()}, policy.initial_state(4),
+                          torch.ones(1, 4, dtype=torch.bool))
+    p_motion = torch.softmax(logits[0], -1).view(4, 3, 2).sum(-1)  # (envs, motions)
+    follow = p_motion[torch.arange(4), o["hint"].argmax(1)]
+    assert torch.allclose(follow, torch.tensor(np.e ** 2 / (np.e ** 2 + 2)), atol=0.03)
     guided, plain = accuracy(True, 5), accuracy(False, 5)
     print("held-out imitation accuracy of frontier, guided / plain:", guided, plain)
-    assert guided > plain + 0.1 and guided > 0.5
+    assert guided > 0.85 and guided > plain + 0.3
     # a guided checkpoint acts through make_agent in a single environment, its planner fed
     # from the observations and the collisions of info
     train_policy(_args(tiny_root, tmp_path / "run", preset="tiny-guided", imitate="frontier",

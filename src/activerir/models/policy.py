@@ -86,8 +86,11 @@ class PolicyConfig:
     guide: str = "none"
     """``none`` (the paper's observations) or ``frontier``: the policy also reads ``hint``, the
     one-hot motion a frontier planner on the agent's own map would take
-    (:mod:`activerir.agents.guide`), fed to the fused layer and, through a linear layer
-    initialised at zero, straight to the action logits; beyond the paper"""
+    (:mod:`activerir.agents.guide`), fed to the fused layer and, through a linear layer,
+    straight to the action logits; beyond the paper"""
+    guide_prior: float = 2.0
+    """initial logit added to both actions (sample, skip) of the hinted motion: an untrained
+    guided policy follows the hint with probability e^p / (e^p + 2) (0.79 at 2); 0: no prior"""
 
     def __post_init__(self) -> None:
         if len(self.widths) != len(self.blocks):
@@ -282,9 +285,11 @@ class ActiveRIRPolicy(nn.Module):
         nn.init.orthogonal_(self.actor.weight, gain=0.01)  # near-uniform first policy
         nn.init.zeros_(self.actor.bias)
         self.hint_actor: nn.Linear | None = None
-        if cfg.guided:  # the hint straight to the logits; zero: the first policy ignores it
+        if cfg.guided:  # the hint straight to the logits (action 2 m + s: motion m)
             self.hint_actor = nn.Linear(hint_dim, NUM_ACTIONS, bias=False)
-            nn.init.zeros_(self.hint_actor.weight)
+            with torch.no_grad():
+                self.hint_actor.weight.copy_(cfg.guide_prior * torch.repeat_interleave(
+                    torch.eye(hint_dim), NUM_ACTIONS // hint_dim, dim=0))
 
     def trainable_parameters(self) -> list[nn.Parameter]:
         """The parameters an optimizer updates (not the frozen encoders')."""
