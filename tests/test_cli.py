@@ -110,3 +110,24 @@ def test_pose_off_the_floor_or_in_furniture_is_refused(tmp_path: Path) -> None:
 def test_unknown_scene_lists_the_known_ones(tmp_path: Path) -> None:
     with pytest.raises(SystemExit, match="unknown scene 'nowhere'.*tiny-train-000-apartment"):
         main(["show-scene", "nowhere", "--profile", "tiny", "--out", str(tmp_path / "x.png")])
+
+
+def test_changed_flags_replay_to_the_same_config() -> None:
+    """The command lines written into cards and reports parse back to the config they came
+    from: values that differ from the defaults only, booleans as --x / --no-x, empty strings
+    and tuples spelled so the shell and argparse take them."""
+    import argparse
+    import shlex
+
+    from activerir.cliargs import add_dataclass_args, changed_flags, from_args
+    from activerir.training.policy import TrainPolicyArgs
+
+    cfg = TrainPolicyArgs(preset="fast-guided", imitate="oracle", lr=1e-4, progress=False,
+                          resume=True, num_train_scenes=17, out="runs/a b", init_from="")
+    flags = changed_flags(cfg, skip=())
+    assert "--imitate oracle" in flags and "--no-progress" in flags and "--init-from" not in flags
+    assert "--reward " not in flags  # the default is not spelled out
+    parser = argparse.ArgumentParser()
+    add_dataclass_args(parser, TrainPolicyArgs)
+    assert from_args(TrainPolicyArgs, parser.parse_args(shlex.split(flags))) == cfg
+    assert changed_flags(TrainPolicyArgs()) == ""

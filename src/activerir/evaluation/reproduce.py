@@ -298,19 +298,9 @@ def _claims(r: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
 
 def _changed_flags(a: ReproduceArgs) -> str:
     """The command-line flags that differ from the defaults (as given, before --quick)."""
-    default = ReproduceArgs()
-    flags = []
-    for k, v in asdict(a).items():
-        if k in ("progress",) or v == getattr(default, k):
-            continue
-        name = "--" + k.replace("_", "-")
-        if isinstance(v, bool):
-            flags.append(name if v else "--no-" + k.replace("_", "-"))
-        elif isinstance(v, tuple):
-            flags.append(f"{name} {','.join(str(x) for x in v)}")
-        else:
-            flags.append(f"{name} {v}")
-    return "".join(" " + f for f in flags)
+    from activerir.cliargs import changed_flags
+
+    return changed_flags(a)
 
 
 def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,

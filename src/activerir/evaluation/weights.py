@@ -155,9 +155,7 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
     save_policy(out, policy, extra | refs, state_dict=state)
     size = _checked_size(out, ckpt)
     args = raw["extra"].get("args", run_cfg.get("args", {}))
-    command = "activerir train-policy " + " ".join(
-        f"--{k.replace('_', '-')} {v}" for k, v in sorted(args.items())
-        if not isinstance(v, bool) and v is not None)
+    command = train_command(args)
     scores = {name: {k: r[k] for k in ("final_error_mean", "final_error_sem", "samples_mean",
                                        "explored_area_mean")}
               for name, r in report["agents"].items()}
@@ -174,7 +172,9 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
             "published": time.strftime("%Y-%m-%d"), "note": a.note}
     write_json_atomic(out.with_suffix(".card.json"), card)
     n = card["evaluation"]["episodes"]
-    lines = [f"# {out.name}: the {raw['config'].get('preset', '?')}-preset ActiveRIR policy", "",
+    reward = args.get("reward", "activerir")
+    lines = [f"# {out.name}: the {raw['config'].get('preset', '?')}-preset policy, reward "
+             f"{reward}", "",
              f"- trained with: `{command}`",
              f"- {card['update']} PPO updates, reward renderer {card['reward_model']}, best "
              f"validation final STFT L1 {card['best_val_final_error']}",
@@ -192,6 +192,19 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
     with atomic_path(out.with_suffix(".card.md"), suffix=".md") as tmp:
         Path(tmp).write_text("\n".join(lines) + "\n")
     return card
+
+
+def train_command(args: dict[str, Any]) -> str:
+    """The train-policy command line of a run's saved args: the flags that differ from the
+    defaults (args this version does not know are left out)."""
+    from dataclasses import fields
+
+    from activerir.cliargs import changed_flags
+    from activerir.training.policy import TrainPolicyArgs
+
+    known = {f.name for f in fields(TrainPolicyArgs)}
+    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in args.items() if k in known}
+    return "activerir train-policy" + changed_flags(TrainPolicyArgs(**kw))
 
 
 def _compute_line(totals: dict[str, Any]) -> str:
