@@ -119,7 +119,8 @@ def test_changed_flags_replay_to_the_same_config() -> None:
     import argparse
     import shlex
 
-    from activerir.cliargs import add_dataclass_args, changed_flags, from_args
+    from activerir.cliargs import add_dataclass_args, from_args
+    from activerir.io import changed_flags
     from activerir.training.policy import TrainPolicyArgs
 
     cfg = TrainPolicyArgs(preset="fast-guided", imitate="oracle", lr=1e-4, progress=False,

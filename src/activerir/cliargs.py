@@ -12,7 +12,6 @@ import argparse
 import dataclasses
 import inspect
 import re
-import shlex
 import types
 import typing
 from typing import Any, TypeVar
@@ -103,25 +102,3 @@ def from_args(cls: type[T], ns: argparse.Namespace) -> T:
     names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
     return cls(**{k: v for k, v in vars(ns).items() if k in names})
 
-
-def changed_flags(obj: Any, skip: tuple[str, ...] = ("progress",)) -> str:
-    """The command-line flags of dataclass ``obj`` whose values differ from the class's
-    defaults (``" --a 1 --no-b"``): with the command's name, a replayable command line."""
-    cls = type(obj)
-    flags = []
-    for f in dataclasses.fields(cls):
-        v = getattr(obj, f.name)
-        default = f.default if f.default is not dataclasses.MISSING else (
-            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
-        if f.name in skip or v == default:
-            continue
-        name = "--" + f.name.replace("_", "-")
-        if isinstance(v, bool):
-            flags.append(name if v else "--no-" + f.name.replace("_", "-"))
-        elif isinstance(v, (tuple, list)):
-            flags.append(f"{name} {','.join(str(x) for x in v)}")
-        elif v is None:
-            continue  # a default that is not None, set to None: no flag spells it
-        else:
-            flags.append(f"{name} {shlex.quote(str(v)) if str(v) else repr('')}")
-    return "".join(" " + f for f in flags)

@@ -13,6 +13,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import shlex
 import tempfile
 import zipfile
 from collections.abc import Iterator, Mapping
@@ -162,3 +163,26 @@ def load_archive(
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise StaleFileError(f"{path}: corrupt archive ({exc})") from exc
     return arrays, header
+
+
+def changed_flags(obj: Any, skip: tuple[str, ...] = ("progress",)) -> str:
+    """The command-line flags of dataclass ``obj`` whose values differ from the class's
+    defaults (``" --a 1 --no-b"``): with the command's name, a replayable command line."""
+    cls = type(obj)
+    flags = []
+    for f in dataclasses.fields(cls):
+        v = getattr(obj, f.name)
+        default = f.default if f.default is not dataclasses.MISSING else (
+            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+        if f.name in skip or v == default:
+            continue
+        name = "--" + f.name.replace("_", "-")
+        if isinstance(v, bool):
+            flags.append(name if v else "--no-" + f.name.replace("_", "-"))
+        elif isinstance(v, (tuple, list)):
+            flags.append(f"{name} {','.join(str(x) for x in v)}")
+        elif v is None:
+            continue  # a default that is not None, set to None: no flag spells it
+        else:
+            flags.append(f"{name} {shlex.quote(str(v)) if str(v) else repr('')}")
+    return "".join(" " + f for f in flags)

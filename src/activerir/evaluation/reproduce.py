@@ -298,7 +298,7 @@ def _claims(r: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
 
 def _changed_flags(a: ReproduceArgs) -> str:
     """The command-line flags that differ from the defaults (as given, before --quick)."""
-    from activerir.cliargs import changed_flags
+    from activerir.io import changed_flags
 
     return changed_flags(a)
 

@@ -199,7 +199,7 @@ def train_command(args: dict[str, Any]) -> str:
     defaults (args this version does not know are left out)."""
     from dataclasses import fields
 
-    from activerir.cliargs import changed_flags
+    from activerir.io import changed_flags
     from activerir.training.policy import TrainPolicyArgs
 
     known = {f.name for f in fields(TrainPolicyArgs)}
