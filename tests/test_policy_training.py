@@ -83,17 +83,23 @@ def test_frozen_features_are_the_renderers_and_stay_frozen(tiny_root, tmp_path) 
                           atol=1e-6)  # from the cache, in the caller's order
 
 
-def test_fast_policy_runs_as_a_rollout_agent(tiny_root, tmp_path) -> None:
+def _acts_a_whole_episode(tiny_root: Path, checkpoint: Path) -> None:
+    """The checkpoint, through make_agent, acts in a single test environment to its end."""
     from activerir.agents import make_agent
     from activerir.env.environment import ActiveAcousticSamplingEnv
 
-    train_policy(_args(tiny_root, tmp_path / "run", updates=1))
     env = ActiveAcousticSamplingEnv("test", "tiny", data_root=tiny_root, time_budget=10)
     obs, info = env.reset(seed=0)
-    agent = make_agent(str(tmp_path / "run" / "last.pt"), env.config, seed=1)
+    agent = make_agent(str(checkpoint), env.config, seed=1)
+    trunc = False
     for _ in range(10):
         obs, _, _, trunc, info = env.step(agent.act(obs, info))
     assert trunc
+
+
+def test_fast_policy_runs_as_a_rollout_agent(tiny_root, tmp_path) -> None:
+    train_policy(_args(tiny_root, tmp_path / "run", updates=1))
+    _acts_a_whole_episode(tiny_root, tmp_path / "run" / "last.pt")
 
 
 # ------------------------------------------------------------------------------ resume
@@ -423,9 +429,7 @@ def test_guide_hints_frontiers_motion_from_observations_only(tiny_root) -> None:
 
 
 def test_guided_policy_needs_its_hint_and_learns_to_follow_it(tiny_root, tmp_path) -> None:
-    from activerir.agents import make_agent
     from activerir.agents.guide import GuidedVectorEnv
-    from activerir.env.environment import ActiveAcousticSamplingEnv
     from activerir.training.distributed import DistInfo
     from activerir.training.imitation import (
         collect_teacher_rollout,
@@ -480,12 +484,7 @@ def test_guided_policy_needs_its_hint_and_learns_to_follow_it(tiny_root, tmp_pat
                              imitate="frontier", updates=3, rollout_steps=6,
                              resume=True))  # new episodes: the guide's maps are not saved
     assert res["update"] == 3
-    single = ActiveAcousticSamplingEnv("test", "tiny", data_root=tiny_root, time_budget=10)
-    obs, info = single.reset(seed=0)
-    agent = make_agent(str(tmp_path / "run" / "last.pt"), single.config, seed=1)
-    for _ in range(10):
-        obs, _, _, trunc, info = single.step(agent.act(obs, info))
-    assert trunc
+    _acts_a_whole_episode(tiny_root, tmp_path / "run" / "last.pt")
 
 
 def test_critic_warmup_leaves_the_actor_as_it_was(tiny_root, tmp_path) -> None:
