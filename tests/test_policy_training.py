@@ -499,3 +499,17 @@ def test_critic_warmup_leaves_the_actor_as_it_was(tiny_root, tmp_path) -> None:
                        critic_warmup=2))  # the third update trains everything
     after = _params(tmp_path / "ppo" / "last.pt")
     assert not torch.equal(before["actor.weight"], after["actor.weight"])
+
+
+def test_regression_guided_validation_repeats_exactly(tiny_root) -> None:
+    """A seeded reset reseeds the guide's planner too: two validations of one policy give the
+    same episodes (the planner's random turns once made them differ)."""
+    from activerir.agents.guide import GuidedVectorEnv
+    from activerir.training.policy import run_policy_episodes
+
+    env, model = _teacher_env(tiny_root, num_envs=3)
+    guided = GuidedVectorEnv(env, seed=10_000)
+    torch.manual_seed(0)
+    policy = ActiveRIRPolicy(PolicyConfig.preset_config("tiny-guided")).eval()
+    runs = [run_policy_episodes(policy, guided, model, seed=7) for _ in range(3)]
+    assert runs[0] == runs[1] == runs[2]

@@ -56,19 +56,30 @@ class FrontierGuide:
             self.planner._last_motion = motions.copy()
 
 
+def hash_seed(*parts: Any) -> int:
+    """One 63-bit seed from several (None counts as 0), stable across processes."""
+    ss = np.random.SeedSequence([0 if p is None else int(np.sum(p)) for p in parts])
+    return int(ss.generate_state(2, np.uint64)[0] >> np.uint64(1))
+
+
 class GuidedVectorEnv:
     """A vector env whose observations also carry :data:`HINT_KEY` (a :class:`FrontierGuide`'s
     hint); everything else is the wrapped env's."""
 
     def __init__(self, env: Any, seed: int | None = None) -> None:
-        self.env = env
+        self.env, self.seed = env, seed
         self.guide = FrontierGuide.for_env(env.config, seed)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.env, name)
 
     def reset(self, **kwargs: Any) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """The wrapped env's reset; a seeded reset also reseeds the guide (its planner's random
+        turns), so seeded episodes repeat exactly (a validation run after run)."""
         obs, infos = self.env.reset(**kwargs)
+        if kwargs.get("seed") is not None:
+            self.guide = FrontierGuide.for_env(self.env.config, hash_seed(self.seed,
+                                                                          kwargs["seed"]))
         return {**obs, HINT_KEY: self.guide.hints(obs, None)}, infos
 
     def step(self, actions: np.ndarray) -> tuple[Any, ...]:
