@@ -513,3 +513,26 @@ def test_regression_guided_validation_repeats_exactly(tiny_root) -> None:
     policy = ActiveRIRPolicy(PolicyConfig.preset_config("tiny-guided")).eval()
     runs = [run_policy_episodes(policy, guided, model, seed=7) for _ in range(3)]
     assert runs[0] == runs[1] == runs[2]
+
+
+def test_regression_teachers_in_a_guided_env_teach_the_hinted_motion(tiny_root) -> None:
+    """Where the planner has no frontier left it turns at random; a teacher with a generator
+    of its own then disagreed with the hint (imitation accuracy fell from 0.89 to 0.68 on the
+    cpu data). In a guided env the teachers' motion is the hint."""
+    from activerir.agents.guide import HINT_KEY, GuidedVectorEnv
+    from activerir.env.config import EnvConfig
+    from activerir.env.environment import load_scenes
+    from activerir.env.tables import build_env_tables
+    from activerir.env.vector import ActiveAcousticSamplingVectorEnv
+    from activerir.training.imitation import make_teacher
+
+    cfg = EnvConfig(time_budget=80, sample_budget=4)  # long enough to run out of frontiers
+    scenes = load_scenes("train", "tiny", tiny_root, None)
+    env = GuidedVectorEnv(ActiveAcousticSamplingVectorEnv(
+        2, config=cfg, tables=build_env_tables(scenes, cfg)), seed=1)
+    teacher = make_teacher("frontier", env, None, seed=2)  # another seed than the guide's
+    obs, infos = env.reset(seed=0)
+    for _ in range(80):
+        action = np.asarray(teacher.act(obs, infos))
+        assert np.array_equal(action // 2, obs[HINT_KEY].argmax(1))
+        obs, _, _, _, infos = env.step(action)

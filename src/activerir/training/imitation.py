@@ -33,13 +33,28 @@ from activerir.training.ppo import OnStep, PPOConfig, RolloutBuffer, record_step
 TEACHERS = ("frontier", "oracle")
 
 
+def _frontier(cfg: Any, seed: int | None) -> Any:
+    """The teachers' frontier explorer; in a guided env (observations with a ``hint``) its
+    motion *is* the hint, so the student is taught the motion it is hinted, even where the
+    planner has no frontier left and turns at random (two generators would disagree there)."""
+    from activerir.agents.frontier import FrontierAgent
+    from activerir.models.policy import HINT_KEY
+
+    class HintedFrontier(FrontierAgent):
+        def motions(self, obs: dict[str, np.ndarray], collided: np.ndarray) -> np.ndarray:
+            if HINT_KEY in obs:
+                return np.asarray(obs[HINT_KEY]).argmax(-1)
+            return super().motions(obs, collided)
+
+    return HintedFrontier(cfg.time_budget, cfg.sample_budget, seed, map_cell=cfg.map_cell,
+                          map_size=cfg.map_size)
+
+
 class OracleTeacher:
     """Frontier motions; samples where the error on the reward queries drops most (privileged:
     reads the vector env's episode state and the queries' ground truth)."""
 
     def __init__(self, core: EpisodeBatch, model: Any, seed: int | None = None) -> None:
-        from activerir.agents.frontier import FrontierAgent
-
         cfg = core.cfg
         for st in core.tables.scenes:
             renders = int(st.scene.meta.get("clean_renders", 0))
@@ -53,8 +68,7 @@ class OracleTeacher:
             raise ValueError("teacher 'oracle' needs the reward renderer (--model) to measure "
                              "where the error drops")
         self.core, self.model = core, model
-        self.frontier = FrontierAgent(cfg.time_budget, cfg.sample_budget, seed,
-                                      map_cell=cfg.map_cell, map_size=cfg.map_size)
+        self.frontier = _frontier(cfg, seed)
         b = core.num_envs
         self.gain_sum, self.gain_n = np.zeros(b), np.zeros(b)
         self.last_sample = np.full(b, -10**6)
@@ -99,12 +113,9 @@ class OracleTeacher:
 def make_teacher(name: str, env: Any, model: Any, seed: int | None = None) -> Any:
     """Teacher ``name`` (:data:`TEACHERS`) for vector env ``env``; ValueError naming the
     known ones, or the ground truth a teacher needs and the dataset lacks."""
-    from activerir.agents.frontier import FrontierAgent
-
     cfg = env.config
     if name == "frontier":
-        return FrontierAgent(cfg.time_budget, cfg.sample_budget, seed, map_cell=cfg.map_cell,
-                             map_size=cfg.map_size)
+        return _frontier(cfg, seed)
     if name == "oracle":
         return OracleTeacher(env.core, model, seed)
     raise ValueError(f"unknown teacher {name!r}; known: {', '.join(TEACHERS)}")
