@@ -126,7 +126,10 @@ def agent_key(name: str) -> str:
     from activerir.models.policy import load_policy
 
     policy, _ = load_policy(name)
-    h = hashlib.sha256(json.dumps(asdict(policy.config), sort_keys=True).encode())
+    cfg = asdict(policy.config)
+    if cfg.get("guide") == "none":  # an unguided policy's key as before the guide existed
+        cfg = {k: v for k, v in cfg.items() if k not in ("guide", "guide_prior")}
+    h = hashlib.sha256(json.dumps(cfg, sort_keys=True).encode())
     for k, v in sorted(policy.state_dict().items()):
         h.update(k.encode())
         h.update(v.detach().cpu().contiguous().numpy().tobytes())

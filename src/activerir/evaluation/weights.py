@@ -176,7 +176,9 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
     lines = [f"# {out.name}: the {raw['config'].get('preset', '?')}-preset policy, reward "
              f"{reward}", "",
              f"- trained with: `{command}`",
-             f"- {card['update']} PPO updates, reward renderer {card['reward_model']}, best "
+             f"- {card['update']} "
+             f"{'imitation (teacher ' + args['imitate'] + ')' if args.get('imitate') else 'PPO'}"
+             f" updates, reward renderer {card['reward_model']}, best "
              f"validation final STFT L1 {card['best_val_final_error']}",
              *([_compute_line(card["compute"])] if card["compute"] else []),
              f"- {size / 2**20:.1f} MiB", *([f"- {a.note}"] if a.note else []), "",
