@@ -80,3 +80,12 @@ def test_curve_crossings() -> None:
     assert samples_to_match([1, 10, 100], [10.0, 8.0, 4.0], 6.0) == pytest.approx(10 ** 1.5)
     assert samples_to_match([1, 10], [10.0, 8.0], 2.0) is None
     assert samples_to_match([1, 10], [1.0, 0.5], 2.0) == 1.0
+
+
+def test_report_curves_are_compacted_and_final_errors_kept() -> None:
+    from activerir.evaluation.reproduce import compact_curves
+
+    rep = {"agents": {"a": {"episodes": [{"final_error": 0.0091234567, "curve":
+                                          [0.0123456789, 0.0091234567]}]}}}
+    ep = compact_curves(rep)["agents"]["a"]["episodes"][0]
+    assert ep["curve"] == [0.01235, 0.009123] and ep["final_error"] == 0.0091234567

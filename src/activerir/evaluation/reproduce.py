@@ -126,7 +126,7 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
                                time_budget=a.time_budget, sample_budget=a.sample_budget,
                                out=str(out / "agents"), reuse_from=a.reuse_from)
     report = evaluate_agents(eval_args, progress=a.progress)
-    write_json_atomic(out / "agents.json", report)
+    write_json_atomic(out / "agents.json", compact_curves(report))
     plot_curves(report, out / "fig3_error_vs_step.png")
     by_reward = {r: _label(report, str(p), labels) for r, p in weights.items()}
     policy = by_reward.get("activerir")
@@ -135,7 +135,7 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
         noisy = evaluate_agents(replace(eval_args, agents=str(weights["activerir"]),
                                         out=str(out / "agents_noisy"), pose_noise=True),
                                 progress=a.progress)
-        write_json_atomic(out / "agents_noisy.json", noisy)
+        write_json_atomic(out / "agents_noisy.json", compact_curves(noisy))
         noise = _noise_row(report, noisy, policy)
     pictures = _extreme_episodes(a, report, policy, weights, scenes, out) if policy else {}
 
@@ -172,6 +172,15 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
                                          out / "fig3_error_vs_step.png")] + [
         str(out / e["file"]) for e in pictures.values()]
     return results
+
+
+def compact_curves(report: dict[str, Any], digits: int = 4) -> dict[str, Any]:
+    """``report`` with each episode's error curve rounded to ``digits`` significant digits
+    (the report's JSON stays within its size budget; final errors and means stay exact)."""
+    for r in report["agents"].values():
+        for e in r.get("episodes", []):
+            e["curve"] = [float(f"{v:.{digits}g}") for v in e["curve"]]
+    return report
 
 
 def _noise_row(clean: dict[str, Any], noisy: dict[str, Any], policy: str) -> dict[str, Any]:
