@@ -163,6 +163,8 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
                  "random_samples_to_match": samples_to_match(sizes, errors, match_level)},
         "headroom": headroom, "best_agent": best, "activerir_agent": policy,
         "pose_noise": noise, "episode_pictures": pictures,
+        "reused": {"agents": report["reused"], "from": [f for f in (
+            str(out / "agents.json"), *a.reuse_from.split(",")) if f]},
     }
     results["seconds"] = time.perf_counter() - t0
     write_json_atomic(out / "results.json", results)
@@ -319,7 +321,12 @@ def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,
     lines = [f"# ActiveRIR reproduced on our scenes ({a.profile} profile, {a.split} split)", "",
              f"Regenerate with `{cmd}` ({r['seconds'] / 60:.1f} min on this machine). Every "
              "number below was measured by that command, except the headroom ratios, which "
-             f"come from `{(r['headroom'] or {}).get('source')}`. STFT L1 in 1e-3 against the "
+             f"come from `{(r['headroom'] or {}).get('source')}`"
+             + (f", and the episodes of {', '.join(r['reused']['agents'])}, kept from "
+                f"{' and '.join('`' + f + '`' for f in r['reused']['from'])} (eval-agents runs "
+                "of the same seeded episodes, renderer and data; without those files they run "
+                "again)" if r.get("reused", {}).get("agents") else "")
+             + ". STFT L1 in 1e-3 against the "
              f"low-noise ground truth; renderer {r['renderer']}; "
              f"{r['episodes_per_agent']} seeded episodes per agent.", "",
              "## Summary: the paper's claims, as measured", "",
