@@ -408,11 +408,12 @@ def test_published_fast_policy_refers_to_the_committed_renderers_encoders(tmp_pa
 # ------------------------------------------------------------------------------ the guide
 def test_guide_hints_frontiers_motion_from_observations_only(tiny_root) -> None:
     from activerir.agents.frontier import FrontierAgent
-    from activerir.agents.guide import HINT_KEY, GuidedVectorEnv
+    from activerir.agents.guide import HINT_KEY, GuidedVectorEnv, hash_seed
 
     env, _ = _teacher_env(tiny_root, num_envs=3)
     guided = GuidedVectorEnv(env, seed=5)
-    frontier = FrontierAgent(12, 3, seed=5, map_cell=env.config.map_cell,
+    # the guide's seed after a reset with seed 0: the same random turns where it wanders
+    frontier = FrontierAgent(12, 3, seed=hash_seed(5, 0), map_cell=env.config.map_cell,
                              map_size=env.config.map_size)
     obs, infos = guided.reset(seed=0)
     hinted, taken = [], []
