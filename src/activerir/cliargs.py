@@ -16,6 +16,8 @@ import types
 import typing
 from typing import Any, TypeVar
 
+from activerir.io import field_default
+
 T = TypeVar("T")
 
 _COMMENT = re.compile(r"^\s+(\w+)\s*:[^#]*#\s*(.+)$")
@@ -79,8 +81,7 @@ def add_dataclass_args(parser: argparse.ArgumentParser, cls: type,
     hints = typing.get_type_hints(cls)
     for f in dataclasses.fields(cls):
         tp = hints[f.name]
-        default = f.default if f.default is not dataclasses.MISSING else (
-            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
+        default = field_default(f)
         flag = f.name.replace("_", "-")
         help_text = helps.get(f.name, "")
         if f.name in positional:

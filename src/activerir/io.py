@@ -165,16 +165,20 @@ def load_archive(
     return arrays, header
 
 
+def field_default(f: dataclasses.Field) -> Any:
+    """A dataclass field's default (its factory's value), or None if it has none."""
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    return f.default_factory() if f.default_factory is not dataclasses.MISSING else None
+
+
 def changed_flags(obj: Any, skip: tuple[str, ...] = ("progress",)) -> str:
     """The command-line flags of dataclass ``obj`` whose values differ from the class's
     defaults (``" --a 1 --no-b"``): with the command's name, a replayable command line."""
-    cls = type(obj)
     flags = []
-    for f in dataclasses.fields(cls):
+    for f in dataclasses.fields(type(obj)):
         v = getattr(obj, f.name)
-        default = f.default if f.default is not dataclasses.MISSING else (
-            f.default_factory() if f.default_factory is not dataclasses.MISSING else None)
-        if f.name in skip or v == default:
+        if f.name in skip or v == field_default(f):
             continue
         name = "--" + f.name.replace("_", "-")
         if isinstance(v, bool):

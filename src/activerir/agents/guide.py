@@ -64,7 +64,8 @@ def hash_seed(*parts: Any) -> int:
 
 class GuidedVectorEnv:
     """A vector env whose observations also carry :data:`HINT_KEY` (a :class:`FrontierGuide`'s
-    hint); everything else is the wrapped env's."""
+    hint); everything else is the wrapped env's (its ``get_state`` / ``set_state`` leave the
+    guide's maps out, so a resumed run starts new episodes)."""
 
     def __init__(self, env: Any, seed: int | None = None) -> None:
         self.env, self.seed = env, seed
@@ -86,11 +87,6 @@ class GuidedVectorEnv:
         self.guide.taken(actions)
         obs, rew, term, trunc, infos = self.env.step(actions)
         return {**obs, HINT_KEY: self.guide.hints(obs, infos)}, rew, term, trunc, infos
-
-    def set_state(self, state: Any) -> dict[str, np.ndarray]:
-        """The wrapped env's state; the guide's maps are not saved, so callers start new
-        episodes after it (as with a teacher)."""
-        return self.env.set_state(state)
 
 
 __all__ = ["HINT_KEY", "FrontierGuide", "GuidedVectorEnv"]

@@ -66,7 +66,7 @@ class PolicyAgent:
         keys = [k for k in self.policy.config.obs_keys if k != HINT_KEY]
         raw = {k: np.asarray(obs[k]) if batched else np.asarray(obs[k])[None] for k in keys}
         if self.policy.config.guided:  # the policy sees observations only; info: collisions
-            raw[HINT_KEY] = self._hints(raw, info, batched)
+            raw[HINT_KEY] = self._hints(raw, info)
         o = self.policy.inputs(raw)
         b = len(o["time_left"])
         if self._state is None or len(self._state) != b:
@@ -79,12 +79,9 @@ class PolicyAgent:
             self._guide.taken(a)
         return int(a[0]) if not batched else a
 
-    def _hints(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None,
-               batched: bool) -> np.ndarray:
+    def _hints(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None) -> np.ndarray:
         from activerir.agents.guide import FrontierGuide
 
         if self._guide is None:
             self._guide = FrontierGuide.for_env(self._config, self._seed)
-        if info is not None and not batched and "collision" in info:
-            info = {"collision": np.asarray(info["collision"]).reshape(1)}
-        return self._guide.hints(obs, info)
+        return self._guide.hints(obs, info)  # obs batched: a single env's collision reshapes
