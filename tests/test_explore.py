@@ -201,7 +201,7 @@ def test_predicted_energy_map_follows_the_engines(explored_full: Path, tmp_path:
     # +-0.02 between runs (the engine's 4 renders are Monte-Carlo draws), and a third of the
     # sources sit within that of 0.8 with this context (12 to 16 of 19 at 0.8 over four runs), so
     # the bound is on the median map (0.85-0.86 measured, BENCHMARKS.md "The explored acoustic
-    # model") and on three quarters of the maps at 0.75 (16 of 19 in every run).
+    # model") and on three quarters of the maps at 0.75 (16 or 17 of 19 in three runs).
     every = summary["every_source"]
     assert every["sources"] == every["scored"] == 19, every
     assert every["median"] >= 0.8, every
