@@ -296,7 +296,8 @@ def test_every_ablation_reward_config_weights_its_terms(reward: str, tiny_root, 
     on = {"acoustic": r.acoustic != 0, "coverage": r.coverage != 0, "novelty": r.novelty != 0}
     expected = {"activerir": (1, 1, 1), "coverage": (0, 1, 0), "novelty": (0, 0, 1),
                 "exploration": (0, 1, 1), "coverage-acoustic": (1, 1, 0),
-                "novelty-acoustic": (1, 0, 1), "local": (1, 1, 1)}[reward]
+                "novelty-acoustic": (1, 0, 1), "local": (1, 1, 1),
+                "uniform-sampling": (1, 1, 1)}[reward]
     assert tuple(int(v) for v in on.values()) == expected
     assert r.scope == ("local" if reward == "local" else "global")
     scenes = load_scenes("train", "tiny", tiny_root, None)
@@ -315,6 +316,52 @@ def test_every_ablation_reward_config_weights_its_terms(reward: str, tiny_root, 
                            time_budget=5, sample_budget=2, val_episodes=0, progress=False,
                            threads=1, out=str(tmp_path / "run"))
     assert train_policy(args)["update"] == 1
+
+
+def test_uniform_sampling_policy_samples_on_the_schedule_and_learns_only_motions(
+        tiny_root, tmp_path) -> None:
+    """Table II's Uniform row: --reward uniform-sampling starts from any policy of the same
+    network and samples every T / N steps whatever its weights, choosing only its motions."""
+    from activerir.agents import make_agent
+    from activerir.env.environment import ActiveAcousticSamplingEnv
+
+    with pytest.raises(ValueError, match="fixes when the policy samples"):
+        train_policy(_args(tiny_root, tmp_path / "x", reward="uniform-sampling",
+                           imitate="frontier"))
+    train_policy(_args(tiny_root, tmp_path / "free", updates=1))
+    res = train_policy(_args(tiny_root, tmp_path / "uni", reward="uniform-sampling",
+                             init_from=str(tmp_path / "free" / "last.pt"), updates=2))
+    assert res["update"] == 2
+    uni, _ = load_policy(tmp_path / "uni" / "last.pt")
+    assert uni.config.sampling == "uniform"
+    # the same weights, freed to sample when they like, do not keep to the schedule
+    for name in ("uni", "free"):
+        env = ActiveAcousticSamplingEnv("test", "tiny", data_root=tiny_root, time_budget=12,
+                                        sample_budget=3)
+        bits, motions = [], []
+        for seed in range(4):
+            obs, info = env.reset(seed=seed)
+            agent = make_agent(str(tmp_path / name / "last.pt"), env.config, seed=seed)
+            for _ in range(12):
+                a = int(agent.act(obs, info))
+                bits.append(a % 2)
+                motions.append(a // 2)
+                obs, _, _, _, info = env.step(a)
+        schedule = [int(t % 4 == 0) for t in range(12)] * 4  # t = 0, 4, 8 of each episode
+        if name == "uni":
+            assert bits == schedule
+            assert len(set(motions)) > 1  # the motions are the policy's
+        else:
+            assert bits != schedule
+    # the mask on the logits: one sample bit, the other three actions only
+    logits = torch.zeros(2, 6)
+    from activerir.models.policy import uniform_sampling_mask
+
+    masked = uniform_sampling_mask(logits, torch.tensor([[1.0], [0.9]]),
+                                   torch.tensor([[1.0], [2 / 3]]))
+    probs = torch.softmax(masked, -1)
+    assert torch.allclose(probs[0], torch.tensor([0, 1, 0, 1, 0, 1.0]) / 3)
+    assert torch.allclose(probs[1], torch.tensor([1, 0, 1, 0, 1, 0.0]) / 3)
 
 
 # ------------------------------------------------------------------------------ reward batching

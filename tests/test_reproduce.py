@@ -60,6 +60,47 @@ def test_quick_report_has_both_tables_figures_and_claims(tiny_root, tmp_path, ca
     for e in pics.values():
         assert (out / e["file"]).read_bytes()[:4] == b"\x89PNG" and f"({e['file']})" in text
         assert e["rerun_final_error"] == pytest.approx(e["final_error"], rel=1e-5)
+    # Fig. 4 left: a NAF on the policy's context and one on Random's, the same episode
+    nf = res["fig4_naf"]
+    assert nf["episodes"] == 1 and (out / nf["figure"]).read_bytes()[:4] == b"\x89PNG"
+    assert f"({nf['figure']})" in text and "NAF fitted on ActiveRIR's samples" in text
+    a, b = nf["rows"]["activerir"][0], nf["rows"]["random"][0]
+    assert (a["scene_id"], a["seed"]) == (b["scene_id"], b["seed"])
+    assert 0 < a["final_error"] < 1 and 0 < b["final_error"] < 1
+    assert nf["paired"]["mean"] == pytest.approx(a["final_error"] - b["final_error"])
+    _rerun_keeps_the_naf_fits(res, out, tiny_root)
+
+
+def _rerun_keeps_the_naf_fits(res, out, tiny_root) -> None:
+    """A second run over the same episodes takes the fits from OUT/fig4_naf.json (no NAF is
+    fitted: for_scene raising proves it), and a corrupt file is fitted again, not used."""
+    from dataclasses import fields
+
+    from activerir.data.build import load_split
+    from activerir.evaluation import reproduce as rp
+    from activerir.models.acoustic import NAFContextModel
+
+    args = rp._resolved(rp.ReproduceArgs(**{f.name: res["args"][f.name] for f in fields(
+        rp.ReproduceArgs) if f.name != "context_sizes"}))
+    report = json.loads((out / "agents.json").read_text())
+    weights = rp.policy_weights(args.weights_dir)
+    policy = res["activerir_agent"]
+    scenes = load_split(args.split, args.profile, str(tiny_root), args.num_scenes)
+
+    def refuse(*_a, **_k):
+        raise AssertionError("a NAF was fitted again")
+
+    original = NAFContextModel.for_scene
+    NAFContextModel.for_scene = refuse  # type: ignore[method-assign]
+    try:
+        again = rp._naf_on_contexts(args, report, policy, weights, scenes, out)
+    finally:
+        NAFContextModel.for_scene = original  # type: ignore[method-assign]
+    assert again["rows"] == res["fig4_naf"]["rows"]
+    (out / "fig4_naf.json").write_text("{not json")
+    fresh = rp._naf_on_contexts(args, report, policy, weights, scenes, out)
+    assert fresh["rows"]["random"][0]["final_error"] == pytest.approx(
+        res["fig4_naf"]["rows"]["random"][0]["final_error"], rel=1e-4)
 
 
 def test_paired_statistics() -> None:
@@ -89,3 +130,41 @@ def test_report_curves_are_compacted_and_final_errors_kept() -> None:
                                           [0.0123456789, 0.0091234567]}]}}}
     ep = compact_curves(rep)["agents"]["a"]["episodes"][0]
     assert ep["curve"] == [0.01235, 0.009123] and ep["final_error"] == 0.0091234567
+
+
+def test_paper_preset_runs_one_step_on_the_cpu(tmp_path, capsys) -> None:
+    """--preset paper: the paper's data profile, policy and NAF presets and Fig. 4 sizes, for
+    who has GPUs; here its pipeline runs one-step episodes on the tiny scenes rendered with the
+    paper's spectrograms and images (the tiny-paper profile), with the nearest-echo renderer
+    and the tiny NAF (the paper FS-RIR's forward has its own test in test_models.py; the paper
+    NAF's dense prediction, 8M bins of a 512-wide MLP per scene, is GPU work)."""
+    import torch
+
+    from activerir.data.build import BuildConfig, build_split
+    from activerir.models.policy import ActiveRIRPolicy, PolicyConfig, save_policy
+
+    root, weights, out = tmp_path / "data", tmp_path / "weights", tmp_path / "report"
+    base = ["reproduce", "--preset", "paper", "--profile", "tiny-paper", "--root", str(root),
+            "--out", str(out), "--no-progress"]
+    with pytest.raises(SystemExit, match="committed FS-RIR is the cpu preset's"):
+        main(base)
+    with pytest.raises(SystemExit, match="name the folder of paper-preset policies"):
+        main([*base, "--model", "nearest"])
+    with pytest.raises(SystemExit, match="give one of them"):
+        main([*base, "--model", "nearest", "--weights-dir", str(weights), "--quick"])
+    build_split(BuildConfig(split="test", profile="tiny-paper", root=str(root)))
+    weights.mkdir()
+    torch.manual_seed(0)
+    save_policy(weights / "policy-cpu.pt", ActiveRIRPolicy(PolicyConfig.preset_config("paper")),
+                {})
+    assert main([*base, "--model", "nearest", "--weights-dir", str(weights),
+                 "--episodes-per-scene", "1", "--time-budget", "1", "--sample-budget", "1",
+                 "--context-sizes", "1", "--naf-preset", "tiny", "--naf-steps", "1",
+                 "--headroom", "off"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    a = res["args"]
+    assert (a["preset"], a["profile"], a["naf_scenes"], a["naf_steps"]) == (
+        "paper", "tiny-paper", 12, 1)  # the preset's, where no flag overrides it
+    assert res["headroom"] is None and res["table_ii"]["ActiveRIR (V+N+A)"] is not None
+    assert res["fig4_naf"]["episodes"] == 1 and res["episodes_per_agent"] == 1
+    assert "--preset paper" in (out / "README.md").read_text()

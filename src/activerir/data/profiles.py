@@ -44,6 +44,11 @@ DATA_PROFILES: dict[str, DataProfile] = {
                        num_eval_queries=60, num_pool_queries=1000, clean_renders=32),
     "paper": DataProfile("paper", spec_profile="paper", image_size=128, indirect_rays=1000,
                          num_eval_queries=60, num_pool_queries=1000, clean_renders=32),
+    # the paper's spectrograms and images on the tiny scenes: the paper presets' one-step
+    # tests on a CPU (reproduce --preset paper)
+    "tiny-paper": DataProfile("tiny-paper", spec_profile="paper", image_size=128,
+                              indirect_rays=100, num_eval_queries=60, num_pool_queries=200,
+                              clean_renders=2, tiny_scenes=True, num_scenes=(2, 1, 1)),
 }
 
 

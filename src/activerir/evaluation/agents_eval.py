@@ -127,6 +127,8 @@ def agent_key(name: str) -> str:
 
     policy, _ = load_policy(name)
     cfg = asdict(policy.config)
+    if cfg.get("sampling") == "policy":  # keys as before the sampling field existed
+        del cfg["sampling"]
     if cfg.get("guide") == "none":  # an unguided policy's key as before the guide existed
         cfg = {k: v for k, v in cfg.items() if k not in ("guide", "guide_prior")}
     h = hashlib.sha256(json.dumps(cfg, sort_keys=True).encode())

@@ -9,8 +9,10 @@ measured by this run (or read from the headroom report it names, which says so):
 - **Table II** (reward ablations): one row per ablation; those without committed weights are
   listed as not trained rather than left out;
 - **Fig. 3**: error against time step per agent;
-- **Fig. 4**: the renderer with uniformly random samples against context size, beside the
-  agents' final errors, and how many random samples match the best policy's 20;
+- **Fig. 4**: left, a NAF fitted on the ActiveRIR policy's samples against one fitted on
+  Random's (the same seeded episodes); right, the renderer with uniformly random samples
+  against context size, beside the agents' final errors, and how many random samples match the
+  best policy's 20;
 - **the headroom** (``eval-headroom``): noise, context size and the greedy oracle;
 - a summary that sets each of the paper's claims beside what we measured, holding or not.
 
@@ -26,6 +28,8 @@ import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from activerir.env.config import EnvConfig
 from activerir.io import save_figure_atomic, write_json_atomic, write_text_atomic
@@ -49,6 +53,7 @@ class ReproduceArgs:
 
     out: str = "results/report"  # folder of the report (README.md, figures, JSON)
     quick: bool = False  # tiny profile, nearest-echo renderer, short episodes (a smoke run)
+    preset: str = "cpu"  # cpu (these defaults) or paper (the paper's profile and sizes: GPUs)
     root: str = "data"  # dataset root
     profile: str = "cpu"  # dataset profile (quick: tiny)
     split: str = "test"  # split the episodes run on
@@ -57,33 +62,83 @@ class ReproduceArgs:
     time_budget: int = EnvConfig.time_budget  # T (quick: 40)
     sample_budget: int = EnvConfig.sample_budget  # N (quick: 5)
     num_scenes: int | None = None  # only the first N scenes of the split
-    context_sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80)  # Fig. 4's random contexts
-    headroom: str = "results/headroom_test.json"  # a headroom report to include ('' = run it)
-    weights_dir: str = ""  # where policy-<reward>.pt live ('' = the committed assets)
+    context_sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80, 200)  # Fig. 4 right's contexts
+    headroom: str = "results/headroom_test.json"  # headroom report to include ('': run, off)
+    weights_dir: str = ""  # policy-cpu.pt and ablations/policy-<reward>.pt ('': committed)
     reuse_from: str = ""  # eval-agents JSON files whose agents of the same episodes are kept
     pose_noise: bool = True  # also evaluate the ActiveRIR policy with pose and actuation noise
+    naf_scenes: int = 6  # Fig. 4 left: NAF fitted on the contexts of the first N scenes (0: off)
+    naf_episodes: int = 1  # Fig. 4 left: episodes per scene (the first of the evaluation's)
+    naf_preset: str = "cpu"  # Fig. 4 left: NAF preset (quick: tiny)
+    naf_steps: int = 300  # Fig. 4 left: NAF fitting steps (300 fits 20 echoes better than 1000)
     progress: bool = True  # show progress bars
 
 
+#: ``--preset paper``: the paper's data profile, NAF and Fig. 4 sizes (fields still at their
+#: defaults take these; the renderer and the policies must be paper-preset ones the user names)
+PAPER_PRESET: dict[str, Any] = {"profile": "paper", "naf_preset": "paper", "naf_steps": 20_000,
+                                "naf_scenes": 12, "context_sizes": (1, 2, 5, 10, 20, 40, 80,
+                                                                    120, 200)}
+PRESETS = ("cpu", "paper")
+
+
 def _resolved(a: ReproduceArgs) -> ReproduceArgs:
+    from dataclasses import fields
+
+    from activerir.io import field_default
+
+    if a.preset not in PRESETS:
+        raise ValueError(f"--preset {a.preset!r}: expected one of {', '.join(PRESETS)}")
+    if a.preset == "paper":
+        if a.quick:
+            raise ValueError("--quick is the tiny profile's smoke run; --preset paper is the "
+                             "full one: give one of them")
+        if a.model == "default":
+            raise ValueError("--preset paper: the committed FS-RIR is the cpu preset's; name a "
+                             "renderer for the paper's profile with --model (a checkpoint of "
+                             "`activerir train-renderer --preset paper`, or nearest)")
+        if not a.weights_dir:
+            raise ValueError("--preset paper: the committed policies read the cpu profile; name "
+                             "the folder of paper-preset policies with --weights-dir "
+                             "(policy-cpu.pt and ablations/policy-<reward>.pt, written by "
+                             "`activerir publish-policy`)")
+        at_default = {f.name for f in fields(a) if getattr(a, f.name) == field_default(f)}
+        a = replace(a, **{k: v for k, v in PAPER_PRESET.items() if k in at_default})
+        if a.headroom == field_default(next(f for f in fields(a) if f.name == "headroom")):
+            a = replace(a, headroom="")  # the committed headroom report is the cpu profile's
     if not a.quick:
         return a
     return replace(a, profile="tiny", model="nearest", episodes_per_scene=min(
         a.episodes_per_scene, 2), time_budget=40, sample_budget=5, context_sizes=(1, 2, 5),
-        headroom="")
+        headroom="", naf_scenes=min(a.naf_scenes, 1), naf_preset="tiny", naf_steps=min(
+            a.naf_steps, 40))
 
 
 def policy_weights(weights_dir: str) -> dict[str, Path]:
-    """Committed policy weights by reward name: ``policy-cpu.pt`` is the ActiveRIR reward's,
-    ``policy-<reward>.pt`` an ablation's."""
+    """The ActiveRIR policy of Table I (``policy-cpu.pt``), by reward name ``activerir``; the
+    committed ablations are in :func:`ablation_weights`."""
+    from activerir.models.pretrained import ASSETS
+
+    path = (Path(weights_dir) if weights_dir else ASSETS) / "policy-cpu.pt"
+    return {"activerir": path} if path.exists() else {}
+
+
+def ablation_weights(weights_dir: str) -> dict[str, Path]:
+    """Table II's policies by reward name: ``ablations/policy-<reward>.pt`` (every row trained
+    with one recipe), else ``policy-<reward>.pt``; the full reward's row falls back to Table
+    I's policy."""
     from activerir.models.pretrained import ASSETS
 
     folder = Path(weights_dir) if weights_dir else ASSETS
     found = {}
     for reward in ABLATIONS.values():
-        name = "policy-cpu.pt" if reward == "activerir" else f"policy-{reward}.pt"
-        if (folder / name).exists():
-            found[reward] = folder / name
+        for path in (folder / "ablations" / f"policy-{reward}.pt", folder / f"policy-{reward}.pt"):
+            if path.exists():
+                found[reward] = path
+                break
+    main = policy_weights(weights_dir)
+    if "activerir" not in found and main:
+        found["activerir"] = main["activerir"]
     return found
 
 
@@ -104,6 +159,7 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
         EvalAgentsArgs,
         agents_table,
         evaluate_agents,
+        paired_stats,
         paired_table,
         plot_curves,
         policy_summary,
@@ -117,9 +173,11 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     if a.quick:
         build_split(BuildConfig(split=a.split, profile=a.profile, root=a.root))
     scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
-    weights = policy_weights(a.weights_dir)
-    labels = {str(p): ("policy-" + r) for r, p in weights.items()}
-    agents = list(BASELINE_AGENTS) + [str(p) for p in weights.values()]
+    weights, ablations = policy_weights(a.weights_dir), ablation_weights(a.weights_dir)
+    labels = {str(p): ("policy-" + r) for r, p in ablations.items()}
+    labels.update({str(p): ("policy-" + r) for r, p in weights.items()})
+    agents = list(BASELINE_AGENTS) + list(dict.fromkeys(
+        [str(p) for p in weights.values()] + [str(p) for p in ablations.values()]))
     eval_args = EvalAgentsArgs(agents=",".join(agents), split=a.split,
                                episodes_per_scene=a.episodes_per_scene, model=a.model,
                                profile=a.profile, root=a.root, num_scenes=a.num_scenes,
@@ -128,8 +186,8 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     report = evaluate_agents(eval_args, progress=a.progress)
     write_json_atomic(out / "agents.json", compact_curves(report))
     plot_curves(report, out / "fig3_error_vs_step.png")
-    by_reward = {r: _label(report, str(p), labels) for r, p in weights.items()}
-    policy = by_reward.get("activerir")
+    by_reward = {r: _label(report, str(p), labels) for r, p in ablations.items()}
+    policy = _label(report, str(weights["activerir"]), labels) if weights else None
     noise = None
     if a.pose_noise and policy is not None:  # the paper's robustness row, the same episodes
         noisy = evaluate_agents(replace(eval_args, agents=str(weights["activerir"]),
@@ -138,6 +196,8 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
         write_json_atomic(out / "agents_noisy.json", compact_curves(noisy))
         noise = _noise_row(report, noisy, policy)
     pictures = _extreme_episodes(a, report, policy, weights, scenes, out) if policy else {}
+    naf = _naf_on_contexts(a, report, policy, weights, scenes, out) \
+        if policy and a.naf_scenes > 0 and "random" in report["agents"] else None
 
     # Fig. 4: the renderer with uniformly random samples against context size
     name, factory = model_factory(a.model, scenes[0].spec_profile)
@@ -158,11 +218,16 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
         "table_i": {n: r["final_error_mean"] for n, r in report["agents"].items()},
         "table_ii": {label: report["agents"][by_reward[r]]["final_error_mean"]
                      if r in by_reward else None for label, r in ABLATIONS.items()},
-        "policies": {by_reward[r]: policy_summary(report, by_reward[r]) for r in by_reward},
+        "policies": {n: policy_summary(report, n) for n in dict.fromkeys(
+            ([policy] if policy else []) + list(by_reward.values()))},
+        "table_ii_agents": by_reward,
+        "table_ii_paired": {label: paired_stats(report, by_reward[r], by_reward["activerir"])
+                            for label, r in ABLATIONS.items()
+                            if r in by_reward and "activerir" in by_reward},
         "fig4": {"sizes": sizes, "stft_l1": errors, "level_agent": policy or best,
                  "random_samples_to_match": samples_to_match(sizes, errors, match_level)},
         "headroom": headroom, "best_agent": best, "activerir_agent": policy,
-        "pose_noise": noise, "episode_pictures": pictures,
+        "pose_noise": noise, "episode_pictures": pictures, "fig4_naf": naf,
         "reused": {"agents": report["reused"], "from": [f for f in (
             str(out / "agents.json"), *a.reuse_from.split(",")) if f]},
     }
@@ -172,7 +237,8 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     write_text_atomic(out / "README.md", text)
     results["files"] = [str(p) for p in (out / "README.md", fig4,
                                          out / "fig3_error_vs_step.png")] + [
-        str(out / e["file"]) for e in pictures.values()]
+        str(out / e["file"]) for e in pictures.values()] + (
+        [str(out / naf["figure"])] if naf else [])
     return results
 
 
@@ -198,21 +264,117 @@ def _noise_row(clean: dict[str, Any], noisy: dict[str, Any], policy: str) -> dic
             "paired": paired_stats(both, "noisy", "clean")}
 
 
+def _episode_env(a: ReproduceArgs, scenes: list[Any]) -> tuple[Any, Any]:
+    """(environment over ``scenes`` as the evaluation's, its renderer) to run episodes again."""
+    from activerir.env.environment import ActiveAcousticSamplingEnv
+    from activerir.env.tables import build_env_tables
+    from activerir.models.acoustic import acoustic_model_from_spec
+
+    model = acoustic_model_from_spec(a.model, scenes[0].spec_profile)
+    cfg = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget)
+    return ActiveAcousticSamplingEnv(a.split, a.profile, scenes=scenes, acoustic_model=model,
+                                     config=cfg, tables=build_env_tables(scenes, cfg)), model
+
+
+NAF_CACHE_KIND, NAF_CACHE_VERSION = "activerir-fig4-naf", 1
+
+
+def _naf_on_contexts(a: ReproduceArgs, report: dict[str, Any], policy: str,
+                     weights: dict[str, Path], scenes: list[Any], out: Path) -> dict[str, Any]:
+    """Fig. 4 left: a NAF fitted on the final context of the ActiveRIR policy's episodes and
+    one fitted on Random's in the same seeded episodes (the first ``naf_episodes`` of each of
+    the first ``naf_scenes`` scenes), each scored on the scene's evaluation queries against
+    the low-noise ground truth. Fits already in ``OUT/fig4_naf.json`` for the same episodes,
+    agents and NAF settings are kept (a rerun resumes); ``fig4_naf.png`` draws them."""
+    from tqdm import tqdm
+
+    from activerir.agents.rollout import run_episode
+    from activerir.evaluation.agents_eval import paired_stats
+    from activerir.models.acoustic import NAFContextModel
+
+    path = out / "fig4_naf.json"
+    cache: dict[str, Any] = {}
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+            if old.get("kind") == NAF_CACHE_KIND and old.get("format_version") == \
+                    NAF_CACHE_VERSION:
+                cache = old["fits"]
+        except (OSError, ValueError, KeyError):  # unreadable: fitted again, then replaced
+            cache = {}
+    agents = {"activerir": (policy, str(weights["activerir"])), "random": ("random", "random")}
+    env, model = _episode_env(a, scenes)
+    todo = []
+    for d in scenes[:a.naf_scenes]:
+        eps = [e for e in report["agents"][policy]["episodes"] if e["scene_id"] == d.scene_id]
+        todo += [(d, e["seed"]) for e in eps[:a.naf_episodes]]
+    fits: dict[str, Any] = {}
+    rows: dict[str, list[dict[str, Any]]] = {"activerir": [], "random": []}
+    bar = tqdm(total=2 * len(todo), desc="Fig. 4 left: NAF fits", disable=not a.progress)
+    for d, seed in todo:
+        for who, (label, spec) in agents.items():
+            key = json.dumps([report["episodes_key"], report["agents"][label]["agent_key"],
+                              d.scene_id, seed, a.naf_preset, a.naf_steps])
+            if key not in cache:
+                record = run_episode(env, spec, seed, model, d.scene_id)
+                naf = NAFContextModel.for_scene(d, a.naf_preset, steps=a.naf_steps, seed=seed)
+                t0 = time.perf_counter()
+                cache[key] = {"scene_id": d.scene_id, "seed": seed, "agent": label,
+                              "samples": len(record["samples"]["poses"]),
+                              "renderer_error": record["final_error"],
+                              "final_error": env.core.eval_error(0, naf),
+                              "fit_seconds": time.perf_counter() - t0}
+                write_json_atomic(path, {"kind": NAF_CACHE_KIND, "format_version":
+                                         NAF_CACHE_VERSION, "fits": {**cache, **fits}})
+            fits[key] = cache[key]
+            rows[who].append(cache[key])
+            bar.update(1)
+    bar.close()
+    write_json_atomic(path, {"kind": NAF_CACHE_KIND, "format_version": NAF_CACHE_VERSION,
+                             "fits": fits})
+    both = {"agents": {w: {"episodes": r} for w, r in rows.items()}}
+    summary = {w: float(np.mean([e["final_error"] for e in r])) for w, r in rows.items()}
+    fig = _plot_fig4_naf(rows, out / "fig4_naf.png")
+    return {"agents": {w: agents[w][0] for w in agents}, "scenes": a.naf_scenes,
+            "episodes": len(todo), "queries_per_scene": int(scenes[0].eval_src.shape[0]),
+            "naf_preset": a.naf_preset, "naf_steps": a.naf_steps, "final_error_mean": summary,
+            "renderer_error_mean": {w: float(np.mean([e["renderer_error"] for e in r]))
+                                    for w, r in rows.items()},
+            "paired": paired_stats(both, "activerir", "random"), "figure": fig.name,
+            "rows": rows}
+
+
+def _plot_fig4_naf(rows: dict[str, list[dict[str, Any]]], path: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [f"{e['scene_id']}\nseed {e['seed']}" for e in rows["activerir"]]
+    x = np.arange(len(names))
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(names) + 2), 4))
+    for i, (who, colour) in enumerate((("activerir", "tab:purple"), ("random", "tab:gray"))):
+        vals = [e["final_error"] * 1e3 for e in rows[who]]
+        ax.bar(x + (i - 0.5) * 0.38, vals, 0.38, color=colour,
+               label=f"NAF on {who}'s context (mean {np.mean(vals):.2f})")
+    ax.set_xticks(x, names, fontsize=6, rotation=30, ha="right")
+    ax.set_ylabel("STFT L1 (1e-3), low-noise ground truth")
+    ax.set_title("Fig. 4 left: NAF fitted on each agent's samples")
+    ax.legend(fontsize=7)
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    return save_figure_atomic(fig, path)
+
+
 def _extreme_episodes(a: ReproduceArgs, report: dict[str, Any], policy: str,
                       weights: dict[str, Path], scenes: list[Any], out: Path
                       ) -> dict[str, Any]:
     """The ActiveRIR policy's best and worst test episodes (final error) run again, seeded
     as in the evaluation, and drawn: ``episode_best.png`` and ``episode_worst.png``."""
     from activerir.agents.rollout import run_episode, save_picture
-    from activerir.env.environment import ActiveAcousticSamplingEnv
-    from activerir.env.tables import build_env_tables
-    from activerir.models.acoustic import acoustic_model_from_spec
 
     eps = report["agents"][policy]["episodes"]
-    model = acoustic_model_from_spec(a.model, scenes[0].spec_profile)
-    cfg = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget)
-    env = ActiveAcousticSamplingEnv(a.split, a.profile, scenes=scenes, acoustic_model=model,
-                                    config=cfg, tables=build_env_tables(scenes, cfg))
+    env, model = _episode_env(a, scenes)
     found = {}
     for which, ep in (("best", min(eps, key=lambda e: e["final_error"])),
                       ("worst", max(eps, key=lambda e: e["final_error"]))):
@@ -238,6 +400,8 @@ def _headroom(a: ReproduceArgs, out: Path) -> dict[str, Any] | None:
     profile, else measured here (small settings in quick mode)."""
     from activerir.evaluation.headroom import HeadroomArgs, run_headroom
 
+    if a.headroom == "off":
+        return None
     path = Path(a.headroom) if a.headroom else None
     if path is not None and path.exists():
         rep = json.loads(path.read_text())
@@ -298,6 +462,14 @@ def _claims(r: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
     rows.append((f"random samples the renderer needs to match {r['fig4']['level_agent']}'s {n}",
                  str(PAPER_RANDOM_SAMPLES_TO_MATCH), "never (within the sizes tried)"
                  if m is None else f"{m:.0f}", None if m is None else m > n))
+    nf = r.get("fig4_naf")
+    if nf is not None:
+        p = nf["paired"]
+        rows.append(("NAF fitted on ActiveRIR's samples beats NAF on Random's (paired 95% CI "
+                     "below 0)", "yes (Fig. 4 left)",
+                     f"{nf['final_error_mean']['activerir'] * 1e3:.2f} vs "
+                     f"{nf['final_error_mean']['random'] * 1e3:.2f} ({nf['episodes']} episodes)",
+                     p["ci95_high"] < 0))
     h = r["headroom"]
     key = f"oracle{n}_over_random{n}"
     if h is not None and key in h["ratios"]:
@@ -335,10 +507,21 @@ def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,
     lines += ["", "## Table I: agents", "", table_i, "",
               "Paper (MP3D): " + ", ".join(f"{k} {v}" for k, v in PAPER_TABLE_I.items()), ""]
     lines += [paired, ""]
-    lines += ["## Table II: reward ablations", "", "| reward | paper | ours |", "|---|---|---|"]
+    full = r.get("table_ii_agents", {}).get("activerir")
+    lines += ["## Table II: reward ablations", "",
+              "Each row is the policy trained with that reward (committed in the weights' "
+              "`ablations/` folder, its card says how); the last column is its final error "
+              f"minus the full reward's row ({full}), paired over the same episodes.", "",
+              "| reward | paper | ours | policy | minus the full reward, 95% CI |",
+              "|---|---|---|---|---|"]
     for label, v in r["table_ii"].items():
         ours = "not trained (no committed weights)" if v is None else f"{v * 1e3:.3f}"
-        lines.append(f"| {label} | {PAPER_TABLE_II[label]} | {ours} |")
+        who = r.get("table_ii_agents", {}).get(ABLATIONS[label], "")
+        pd = r.get("table_ii_paired", {}).get(label)
+        diff = "" if pd is None or who == full else (
+            f"{pd['mean'] * 1e3:+.3f} [{pd['ci95_low'] * 1e3:+.3f}, "
+            f"{pd['ci95_high'] * 1e3:+.3f}]")
+        lines.append(f"| {label} | {PAPER_TABLE_II[label]} | {ours} | {who} | {diff} |")
     f4 = r["fig4"]
     lines += ["", "## Figures", "", "Fig. 3, error against time step:", "",
               "![error vs step](fig3_error_vs_step.png)", "",
@@ -347,6 +530,20 @@ def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,
               "| random samples | " + " | ".join(str(s) for s in f4["sizes"]) + " |",
               "|---|" + "---|" * len(f4["sizes"]),
               "| STFT L1 | " + " | ".join(f"{e * 1e3:.2f}" for e in f4["stft_l1"]) + " |", ""]
+    nf = r.get("fig4_naf")
+    if nf is not None:
+        p, m = nf["paired"], nf["final_error_mean"]
+        lines += ["Fig. 4 left, a NAF fitted on the agent's samples (preset "
+                  f"{nf['naf_preset']}, {nf['naf_steps']} steps) of {nf['episodes']} episodes "
+                  f"(the first of each of {nf['scenes']} scenes), scored on the "
+                  f"{nf['queries_per_scene']} evaluation queries of each scene (the paper uses "
+                  f"100): {nf['agents']['activerir']}'s context {m['activerir'] * 1e3:.2f}e-3, "
+                  f"Random's {m['random'] * 1e3:.2f}e-3; paired difference "
+                  f"{p['mean'] * 1e3:+.2f}e-3, 95% CI [{p['ci95_low'] * 1e3:+.2f}, "
+                  f"{p['ci95_high'] * 1e3:+.2f}]. The renderer on the same contexts: "
+                  f"{nf['renderer_error_mean']['activerir'] * 1e3:.2f} and "
+                  f"{nf['renderer_error_mean']['random'] * 1e3:.2f}e-3.", "",
+                  f"![NAF on the agents' contexts]({nf['figure']})", ""]
     nz = r.get("pose_noise")
     if nz is not None:
         p = nz["paired"]

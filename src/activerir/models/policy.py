@@ -46,6 +46,9 @@ FROZEN_OBS_KEYS = ("rgb", "depth", "map", "echo", "pose", "time_left", "samples_
 FROZEN_INPUT_KEYS = ("view_feat", "map", "echo_feat", "pose", "time_left", "samples_left")
 #: the guide's observation (:mod:`activerir.agents.guide`), and the guides a policy can read
 HINT_KEY, GUIDES = "hint", ("none", "frontier")
+SAMPLINGS = ("policy", "uniform")
+#: logit of an action the uniform sampling schedule rules out (finite: no NaN in the entropy)
+MASKED_LOGIT = -1e9
 
 
 @dataclass(frozen=True)
@@ -91,6 +94,12 @@ class PolicyConfig:
     guide_prior: float = 2.0
     """initial logit added to both actions (sample, skip) of the hinted motion: an untrained
     guided policy follows the hint with probability e^p / (e^p + 2) (0.79 at 2); 0: no prior"""
+    sampling: str = "policy"
+    """``policy`` (the policy decides when to sample) or ``uniform``: the sample bit of every
+    action is fixed by the schedule of the uniform baseline (a sample every T / N steps, from
+    the first: due when ``samples_left >= time_left``), the other actions are masked out, and
+    the policy chooses only the motions (Table II's "Uniform" row: a passive sampler trained
+    with the audio-visual reward)"""
 
     def __post_init__(self) -> None:
         if len(self.widths) != len(self.blocks):
@@ -104,6 +113,9 @@ class PolicyConfig:
             raise ValueError(f"map_grid {self.map_grid}: expected >= 4 cells")
         if self.guide not in GUIDES:
             raise ValueError(f"guide {self.guide!r}: expected one of {', '.join(GUIDES)}")
+        if self.sampling not in SAMPLINGS:
+            raise ValueError(f"sampling {self.sampling!r}: expected one of "
+                             f"{', '.join(SAMPLINGS)}")
 
     @property
     def guided(self) -> bool:
@@ -404,6 +416,8 @@ class ActiveRIRPolicy(nn.Module):
         logits = self.actor(y)
         if self.hint_actor is not None:
             logits = logits + self.hint_actor(obs[HINT_KEY].to(torch.float32))
+        if self.config.sampling == "uniform":
+            logits = uniform_sampling_mask(logits, obs["time_left"], obs["samples_left"])
         return logits, self.critic(y)[..., 0], h[0]
 
     @torch.no_grad()
@@ -421,6 +435,24 @@ class ActiveRIRPolicy(nn.Module):
             action = torch.multinomial(probs, 1, generator=generator)[:, 0]
         logp = torch.log_softmax(logits, -1).gather(-1, action[:, None])[:, 0]
         return action, logp, value, state
+
+
+def uniform_sampling_due(time_left: torch.Tensor, samples_left: torch.Tensor) -> torch.Tensor:
+    """(...,) bool: the uniform schedule samples now (every T / N steps, from the first).
+    ``time_left`` is steps left / T and ``samples_left`` samples left / N: with k samples
+    taken they meet at t = k T / N."""
+    left = samples_left[..., 0]
+    return (left > 0) & (left >= time_left[..., 0] - 1e-4)
+
+
+def uniform_sampling_mask(logits: torch.Tensor, time_left: torch.Tensor,
+                          samples_left: torch.Tensor) -> torch.Tensor:
+    """``logits`` (..., 6) with the actions whose sample bit (action % 2) disagrees with the
+    uniform schedule set to :data:`MASKED_LOGIT`."""
+    due = uniform_sampling_due(time_left.to(logits.dtype), samples_left.to(logits.dtype))
+    bit = torch.arange(logits.shape[-1], device=logits.device) % 2 == 1  # (6,) sample actions
+    keep = bit == due[..., None]  # (..., 6)
+    return logits.masked_fill(~keep, MASKED_LOGIT)
 
 
 POLICY_KIND = "activerir-policy-checkpoint"

@@ -7,7 +7,9 @@ The paper's reward ablations (Table II) are named reward configs (``--reward``):
 - ``activerir``: lA rA + lV rV + lN rN (the paper's);
 - ``coverage`` (V), ``novelty`` (N), ``exploration`` (V + N): no acoustic term;
 - ``coverage-acoustic`` (V + A), ``novelty-acoustic`` (N + A);
-- ``local``: the acoustic term on the query nearest to the agent (with V + N).
+- ``local``: the acoustic term on the query nearest to the agent (with V + N);
+- ``uniform-sampling``: the full reward, but the policy samples on the uniform baseline's
+  schedule (every T / N steps) and learns only where to go (``PolicyConfig.sampling``).
 
 Every ``--val-every`` updates the policy runs ``--val-episodes`` seeded episodes on the
 validation split and the mean final STFT L1 (the renderer on the scene's evaluation queries
@@ -68,7 +70,11 @@ REWARDS: dict[str, dict[str, Any]] = {
     "coverage-acoustic": {"novelty": 0.0},
     "novelty-acoustic": {"coverage": 0.0},
     "local": {"scope": "local"},
+    "uniform-sampling": {},
 }
+#: rewards whose policy samples on the uniform schedule (PolicyConfig.sampling) and chooses
+#: only its motions: Table II's passive "Uniform" row, trained with the full reward
+UNIFORM_SAMPLING_REWARDS = ("uniform-sampling",)
 
 
 @dataclass(frozen=True)
@@ -116,6 +122,18 @@ class TrainPolicyArgs:
                          minibatches=self.minibatches, lr=self.lr, clip=self.clip,
                          entropy_coef=self.entropy_coef, reward_scale=self.reward_scale,
                          critic_warmup=self.critic_warmup)
+
+    def policy_config(self) -> PolicyConfig:
+        """The preset's policy config (sampling on the uniform schedule for such a reward)."""
+        cfg = PolicyConfig.preset_config(self.preset)
+        if self.reward in UNIFORM_SAMPLING_REWARDS:
+            if self.imitate:
+                raise ValueError(f"--reward {self.reward} fixes when the policy samples; a "
+                                 f"teacher's samples (--imitate {self.imitate}) cannot be "
+                                 "imitated by it: train the imitation with another reward and "
+                                 "start from it with --init-from")
+            cfg = replace(cfg, sampling="uniform")
+        return cfg
 
     def env_config(self) -> EnvConfig:
         if self.reward not in REWARDS:
@@ -180,9 +198,11 @@ def _load_weights(policy: ActiveRIRPolicy, path: str) -> dict[str, Any]:
     """``--init-from``: a policy checkpoint's weights into ``policy`` (same architecture);
     returns the checkpoint's compute totals (empty if it has none)."""
     other, raw = load_policy(path)
-    if asdict(other.config) != asdict(policy.config):
-        diff = {k: (v, asdict(policy.config)[k]) for k, v in asdict(other.config).items()
-                if asdict(policy.config)[k] != v}
+    # the same network: only when it may sample (PolicyConfig.sampling) can differ
+    mine, theirs = asdict(replace(policy.config, sampling="policy")), asdict(
+        replace(other.config, sampling="policy"))
+    if theirs != mine:
+        diff = {k: (v, mine[k]) for k, v in theirs.items() if mine[k] != v}
         raise ValueError(f"--init-from {path}: its policy config differs from this run's "
                          f"(field: (checkpoint, this run)) {diff}; train with --preset "
                          f"{other.config.preset} or start from scratch")
@@ -235,7 +255,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
         val_env = ActiveAcousticSamplingVectorEnv(
             a.val_episodes, config=cfg_env, acoustic_model=model,
             tables=build_env_tables(val_scenes, cfg_env))
-    policy_cfg = PolicyConfig.preset_config(a.preset)
+    policy_cfg = a.policy_config()
     if policy_cfg.guided:  # the guide's hint is an observation of the policy's (see guide.py)
         from activerir.agents.guide import GuidedVectorEnv
 
