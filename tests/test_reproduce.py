@@ -39,9 +39,10 @@ def test_quick_report_has_both_tables_figures_and_claims(tiny_root, tmp_path, ca
     assert set(res["headroom"]["ratios"]) >= {"oracle5_over_random5", "fsrir5_over_fsrir1"}
     # each committed policy (the full reward's and the trained ablations') against each
     # baseline, paired, with what the policy issue asks
-    from activerir.evaluation.reproduce import policy_weights
+    from activerir.evaluation.reproduce import ablation_weights, policy_weights
 
-    assert len(res["policies"]) == len(policy_weights("")) >= 1
+    assert len(res["table_ii_agents"]) == len(ablation_weights("")) >= len(policy_weights(""))
+    assert set(res["policies"]) == {res["activerir_agent"], *res["table_ii_agents"].values()}
     for pol in res["policies"].values():
         assert {"random", "forward", "greedy", "uniform", "frontier"} <= set(pol["paired"])
         assert pol["ratio_to_random"] == pytest.approx(
