@@ -52,6 +52,28 @@ def test_command_writes_table_json_and_plot(tiny_root, tmp_path, capsys) -> None
     assert "| agent |" in out.with_suffix(".md").read_text()
 
 
+def test_a_file_without_episode_curves_is_smaller_and_reused_as_is(tiny_root, tmp_path,
+                                                                   capsys) -> None:
+    """--no-episode-curves keeps each agent's mean curve and every episode's final error, and
+    a later run keeps its agents (the same episodes) instead of running them again."""
+    out = tmp_path / "lean"
+    flags = ["--profile", "tiny", "--root", str(tiny_root), "--model", "nearest",
+             "--episodes-per-scene", "1", "--time-budget", "8", "--sample-budget", "2"]
+    assert main(["eval-agents", "--agents", "uniform", *flags, "--no-episode-curves",
+                 "--threads", "1", "--out", str(out)]) == 0
+    lean = json.loads(out.with_suffix(".json").read_text())["agents"]["uniform"]
+    assert lean["episodes"] and all("curve" not in e and e["final_error"] > 0
+                                    for e in lean["episodes"])
+    assert len(lean["curve_mean"]) == 9
+    again = evaluate_agents(_args(tiny_root, agents="uniform,greedy", episodes_per_scene=1,
+                                  time_budget=8, sample_budget=2, out=str(tmp_path / "b"),
+                                  reuse_from=str(out.with_suffix(".json"))), progress=False)
+    assert again["reused"] == ["uniform"]
+    assert again["agents"]["uniform"]["final_error_mean"] == lean["final_error_mean"]
+    with pytest.raises(ValueError, match="--threads -1"):
+        evaluate_agents(_args(tiny_root, threads=-1), progress=False)
+
+
 def test_bad_agent_names_are_refused(tiny_root, tmp_path) -> None:
     with pytest.raises(ValueError, match="agent 'smart'.*random"):
         evaluate_agents(_args(tiny_root, agents="smart"), progress=False)

@@ -307,6 +307,24 @@ def test_publish_policy_writes_weights_and_a_card(policy_run, tiny_root, tmp_pat
     assert "total compute:" in (tmp_path / "w" / "policy-tiny.card.md").read_text()
     policy, raw = load_policy(tmp_path / "w" / "policy-tiny.pt")
     assert raw["optimizer"] is None and policy.config.preset == "tiny"
+    assert card["best_val_final_error"] == raw["extra"]["best_val"] < 1
+    # a run without validation (--val-episodes 0) keeps an infinite best: not in the card
+    unvalidated = tmp_path / "noval" / "last.pt"
+    unvalidated.parent.mkdir()
+    saved = torch.load(out / "last.pt", weights_only=False)
+    saved["extra"]["best_val"] = float("inf")
+    torch.save(saved, unvalidated)
+    rep = evaluate_agents(EvalAgentsArgs(agents=str(unvalidated), profile="tiny",
+                                         root=str(tiny_root), model="nearest",
+                                         episodes_per_scene=1, time_budget=10,
+                                         sample_budget=3), progress=False)
+    write_json_atomic(tmp_path / "noval.json", rep)
+    card = publish_policy(PublishPolicyArgs(checkpoint=str(unvalidated),
+                                            eval_json=str(tmp_path / "noval.json"),
+                                            out=str(tmp_path / "w3" / "p.pt")))
+    assert card["best_val_final_error"] is None
+    assert "Infinity" not in (tmp_path / "w3" / "p.card.json").read_text()
+    assert "no validation run" in (tmp_path / "w3" / "p.card.md").read_text()
     other = tmp_path / "other.pt"  # a policy the report did not evaluate
     other.write_bytes((out / "last.pt").read_bytes())
     with pytest.raises(ValueError, match="has no episodes of policy-other"):

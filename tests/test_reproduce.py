@@ -131,6 +131,14 @@ def test_report_curves_are_compacted_and_final_errors_kept() -> None:
                                           [0.0123456789, 0.0091234567]}]}}}
     ep = compact_curves(rep)["agents"]["a"]["episodes"][0]
     assert ep["curve"] == [0.01235, 0.009123] and ep["final_error"] == 0.0091234567
+    assert rep["agents"]["a"]["episodes"][0]["curve"][0] == 0.0123456789  # a copy: kept whole
+    # Table II's rows keep only their mean curves in the report
+    rep["agents"]["b"] = {"curve_mean": [0.02, 0.01], "episodes": [
+        {"final_error": 0.01, "curve": [0.02, 0.01]}]}
+    small = compact_curves(rep, curves_of=["a"])["agents"]
+    assert "curve" in small["a"]["episodes"][0] and "curve" not in small["b"]["episodes"][0]
+    assert small["b"]["curve_mean"] == [0.02, 0.01] and small["b"]["episodes"][0][
+        "final_error"] == 0.01
 
 
 def test_paper_preset_runs_one_step_on_the_cpu(tmp_path, capsys) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -49,6 +50,8 @@ class EvalAgentsArgs:
     reuse: bool = True  # keep the agents OUT.json holds for the same episodes, renderer, data
     reuse_from: str = ""  # more eval-agents JSON files to keep agents from, comma-separated
     pose_noise: bool = False  # noisy pose readings and actuation (PoseNoise.default_noisy)
+    episode_curves: bool = True  # each episode's error curve in OUT.json (off: means only)
+    threads: int = 0  # torch threads (0: torch's default); 1 when evaluations run side by side
 
 
 ORACLE = "oracle"
@@ -171,6 +174,12 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
     names = expand_eval_agents(a.agents)
     if a.episodes_per_scene < 1:
         raise ValueError(f"episodes_per_scene={a.episodes_per_scene}: expected at least 1")
+    if a.threads < 0:
+        raise ValueError(f"--threads {a.threads}: expected 0 (torch's default) or more")
+    if a.threads:
+        import torch
+
+        torch.set_num_threads(a.threads)
     scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
     model = acoustic_model_from_spec(a.model, scenes[0].spec_profile)
     cfg = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget,
@@ -332,13 +341,25 @@ def plot_curves(report: dict[str, Any], out: str | Path) -> Path:
     return save_figure_atomic(fig, out)
 
 
+def without_episode_curves(report: dict[str, Any], keep: Iterable[str] = ()) -> dict[str, Any]:
+    """A copy of ``report`` whose agents, except those named in ``keep``, hold no per-episode
+    error curve (a tenth of the file); their mean curve, final errors and every statistic stay,
+    and the file is as reusable as before."""
+    keep = set(keep)
+    agents = {n: r if n in keep else {**r, "episodes": [
+        {k: v for k, v in e.items() if k != "curve"} for e in r.get("episodes", [])]}
+        for n, r in report["agents"].items()}
+    return {**report, "agents": agents}
+
+
 def cmd_eval_agents(a: EvalAgentsArgs) -> int:
     try:
         report = evaluate_agents(a)
     except (FileNotFoundError, ValueError) as exc:
         raise SystemExit(str(exc)) from None
     out = Path(a.out)
-    write_json_atomic(out.with_suffix(".json"), report)
+    write_json_atomic(out.with_suffix(".json"),
+                      report if a.episode_curves else without_episode_curves(report))
     table = agents_table(report)
     paired = paired_table(report)
     if paired:

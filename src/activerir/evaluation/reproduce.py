@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Iterable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -184,10 +185,12 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
                                time_budget=a.time_budget, sample_budget=a.sample_budget,
                                out=str(out / "agents"), reuse_from=a.reuse_from)
     report = evaluate_agents(eval_args, progress=a.progress)
-    write_json_atomic(out / "agents.json", compact_curves(report))
-    plot_curves(report, out / "fig3_error_vs_step.png")
     by_reward = {r: _label(report, str(p), labels) for r, p in ablations.items()}
     policy = _label(report, str(weights["activerir"]), labels) if weights else None
+    # per-episode curves for Table I's agents; Table II's rows keep their means (5 MB budget)
+    write_json_atomic(out / "agents.json", compact_curves(report, curves_of=[
+        n for n in report["agents"] if n == policy or n not in by_reward.values()]))
+    plot_curves(report, out / "fig3_error_vs_step.png")
     noise = None
     if a.pose_noise and policy is not None:  # the paper's robustness row, the same episodes
         noisy = evaluate_agents(replace(eval_args, agents=str(weights["activerir"]),
@@ -242,13 +245,20 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     return results
 
 
-def compact_curves(report: dict[str, Any], digits: int = 4) -> dict[str, Any]:
-    """``report`` with each episode's error curve rounded to ``digits`` significant digits
-    (the report's JSON stays within its size budget; final errors and means stay exact)."""
-    for r in report["agents"].values():
-        for e in r.get("episodes", []):
-            e["curve"] = [float(f"{v:.{digits}g}") for v in e["curve"]]
-    return report
+def compact_curves(report: dict[str, Any], digits: int = 4,
+                   curves_of: Iterable[str] | None = None) -> dict[str, Any]:
+    """A copy of ``report`` with each episode's error curve rounded to ``digits`` significant
+    digits, and, given ``curves_of``, only those agents' episodes holding curves (the report's
+    JSON stays within its size budget; final errors and mean curves stay exact)."""
+    from activerir.evaluation.agents_eval import without_episode_curves
+
+    out = without_episode_curves(report, report["agents"] if curves_of is None else curves_of)
+    for name, r in out["agents"].items():
+        if any("curve" in e for e in r.get("episodes", [])):
+            out["agents"][name] = {**r, "episodes": [
+                {**e, "curve": [float(f"{v:.{digits}g}") for v in e["curve"]]}
+                if "curve" in e else e for e in r["episodes"]]}
+    return out
 
 
 def _noise_row(clean: dict[str, Any], noisy: dict[str, Any], policy: str) -> dict[str, Any]:

@@ -9,6 +9,7 @@ what it scores in an evaluation report from ``activerir eval-renderer --json``.
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -163,7 +164,7 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
             "policy": raw["config"], "config_hash": raw["config_hash"],
             "trained_with": command, "train_args": args, "env": raw["extra"].get("env"),
             "reward_model": run_cfg.get("reward_model"),
-            "best_val_final_error": raw["extra"].get("best_val"),
+            "best_val_final_error": _finite_or_none(raw["extra"].get("best_val")),
             "history": raw["extra"].get("history", []),
             "compute": raw["extra"].get("totals"),
             "evaluation": {"report": a.eval_json, "agent": label, "scores": scores,
@@ -178,8 +179,9 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
              f"- trained with: `{command}`",
              f"- {card['update']} "
              f"{'imitation (teacher ' + args['imitate'] + ')' if args.get('imitate') else 'PPO'}"
-             f" updates, reward renderer {card['reward_model']}, best "
-             f"validation final STFT L1 {card['best_val_final_error']}",
+             f" updates, reward renderer {card['reward_model']}, "
+             + (f"best validation final STFT L1 {card['best_val_final_error']}"
+                if card["best_val_final_error"] is not None else "no validation run"),
              *([_compute_line(card["compute"])] if card["compute"] else []),
              f"- {size / 2**20:.1f} MiB", *([f"- {a.note}"] if a.note else []), "",
              f"## Scores ({n} {card['evaluation']['split']} episodes per agent, "
@@ -194,6 +196,12 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
     with atomic_path(out.with_suffix(".card.md"), suffix=".md") as tmp:
         Path(tmp).write_text("\n".join(lines) + "\n")
     return card
+
+
+def _finite_or_none(value: float | None) -> float | None:
+    """A run's best validation error for the card; None where none was measured (a run with
+    ``--val-episodes 0`` keeps infinity, which strict JSON cannot hold)."""
+    return float(value) if value is not None and math.isfinite(value) else None
 
 
 def train_command(args: dict[str, Any]) -> str:
