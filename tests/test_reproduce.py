@@ -30,6 +30,14 @@ def test_quick_report_has_both_tables_figures_and_claims(tiny_root, tmp_path, ca
     assert {"random", "forward", "greedy", "uniform", "frontier"} <= set(res["table_i"])
     assert set(res["table_ii"]) == set(ABLATIONS)
     untrained = [k for k, v in res["table_ii"].items() if v is None]
+    # the summary judges Table II's order and the noise row from the numbers above
+    t2 = {k: v for k, v in res["table_ii"].items() if v is not None}
+    if len(t2) > 1 and "ActiveRIR (V+N+A)" in t2:
+        top = min(t2, key=t2.__getitem__)
+        row = next(ln for ln in text.splitlines() if "Table II's best row" in ln)
+        assert f"best: {top} {t2[top] * 1e3:.2f}" in row
+        assert row.endswith("| holds |") == (top == "ActiveRIR (V+N+A)")
+    assert "| pose and actuation noise costs ActiveRIR little" in text
     assert text.count("not trained") == len(untrained)
     # every number in the table is the one measured: the random agent's row
     assert f"| random | {res['table_i']['random'] * 1e3:.3f} |" in text

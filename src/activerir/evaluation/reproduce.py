@@ -236,13 +236,24 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     }
     results["seconds"] = time.perf_counter() - t0
     write_json_atomic(out / "results.json", results)
-    text = _readme(results, agents_table(report), paired_table(report), a, given)
+    table_i = _table_i_report(report, policy, set(by_reward.values()))
+    text = _readme(results, agents_table(table_i), paired_table(table_i), a, given)
     write_text_atomic(out / "README.md", text)
     results["files"] = [str(p) for p in (out / "README.md", fig4,
                                          out / "fig3_error_vs_step.png")] + [
         str(out / e["file"]) for e in pictures.values()] + (
         [str(out / naf["figure"])] if naf else [])
     return results
+
+
+def _table_i_report(report: dict[str, Any], policy: str | None,
+                    ablations: set[str]) -> dict[str, Any]:
+    """``report`` narrowed to Table I's agents (the baselines and the ActiveRIR policy) for the
+    markdown; Table II's rows have their own table, and results.json keeps every comparison."""
+    names = [n for n in report["agents"] if n == policy or n not in ablations]
+    policies = {n: {**p, "paired": {o: s for o, s in p["paired"].items() if o in names}}
+                for n, p in report.get("policies", {}).items() if n == policy}
+    return {**report, "agents": {n: report["agents"][n] for n in names}, "policies": policies}
 
 
 def compact_curves(report: dict[str, Any], digits: int = 4,
@@ -456,7 +467,8 @@ def _claims(r: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
     rows: list[tuple[str, str, str, bool | None]] = []
     pol = r["policies"].get(r["activerir_agent"] or "")
     if pol is not None and "ratio_to_random" in pol:
-        beats = all(p["ci95_high"] < 0 for p in pol["paired"].values())
+        beats = all(pol["paired"][b]["ci95_high"] < 0 for b in BASELINE_AGENTS
+                    if b in pol["paired"])
         rows.append(("ActiveRIR beats every baseline (paired 95% CI below 0)", "yes",
                      "yes" if beats else "no", beats))
         rows.append(("ActiveRIR / Random final error", f"{8.08 / 13.04:.2f}",
@@ -480,6 +492,18 @@ def _claims(r: dict[str, Any]) -> list[tuple[str, str, str, bool | None]]:
                      f"{nf['final_error_mean']['activerir'] * 1e3:.2f} vs "
                      f"{nf['final_error_mean']['random'] * 1e3:.2f} ({nf['episodes']} episodes)",
                      p["ci95_high"] < 0))
+    t2 = {k: v for k, v in r["table_ii"].items() if v is not None}
+    full = "ActiveRIR (V+N+A)"
+    if full in t2 and len(t2) > 1:
+        top = min(t2, key=t2.__getitem__)
+        rows.append(("the full reward is Table II's best row", "yes (8.08)",
+                     f"{'yes' if top == full else 'no'} (best: {top} {t2[top] * 1e3:.2f}, full "
+                     f"{t2[full] * 1e3:.2f})", top == full))
+    nz = r.get("pose_noise")
+    if nz is not None:  # the paper's robustness row: +0.2% with noise; "little" here: <= 5%
+        rows.append(("pose and actuation noise costs ActiveRIR little (at most 5%)",
+                     "8.08 -> 8.10", f"{nz['clean'] * 1e3:.2f} -> {nz['noisy'] * 1e3:.2f}",
+                     nz["noisy"] <= 1.05 * nz["clean"]))
     h = r["headroom"]
     key = f"oracle{n}_over_random{n}"
     if h is not None and key in h["ratios"]:
@@ -517,6 +541,10 @@ def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,
     lines += ["", "## Table I: agents", "", table_i, "",
               "Paper (MP3D): " + ", ".join(f"{k} {v}" for k, v in PAPER_TABLE_I.items()), ""]
     lines += [paired, ""]
+    if r.get("table_ii_agents"):
+        lines += ["Table II's policies are compared in Table II (`results.json` has each "
+                  f"one's paired differences to every agent); the best agent of all is "
+                  f"{r['best_agent']} ({r['table_i'][r['best_agent']] * 1e3:.3f}e-3).", ""]
     full = r.get("table_ii_agents", {}).get("activerir")
     lines += ["## Table II: reward ablations", "",
               "Each row is the policy trained with that reward (committed in the weights' "
