@@ -190,7 +190,8 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     # per-episode curves for Table I's agents; Table II's rows keep their means (5 MB budget)
     write_json_atomic(out / "agents.json", compact_curves(report, curves_of=[
         n for n in report["agents"] if n == policy or n not in by_reward.values()]))
-    plot_curves(report, out / "fig3_error_vs_step.png")
+    table_i = _table_i_report(report, policy, set(by_reward.values()))
+    plot_curves(table_i, out / "fig3_error_vs_step.png")  # the paper's Fig. 3: Table I's agents
     noise = None
     if a.pose_noise and policy is not None:  # the paper's robustness row, the same episodes
         noisy = evaluate_agents(replace(eval_args, agents=str(weights["activerir"]),
@@ -236,7 +237,6 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     }
     results["seconds"] = time.perf_counter() - t0
     write_json_atomic(out / "results.json", results)
-    table_i = _table_i_report(report, policy, set(by_reward.values()))
     text = _readme(results, agents_table(table_i), paired_table(table_i), a, given)
     write_text_atomic(out / "README.md", text)
     results["files"] = [str(p) for p in (out / "README.md", fig4,
