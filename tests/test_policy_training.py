@@ -297,7 +297,7 @@ def test_every_ablation_reward_config_weights_its_terms(reward: str, tiny_root, 
     expected = {"activerir": (1, 1, 1), "coverage": (0, 1, 0), "novelty": (0, 0, 1),
                 "exploration": (0, 1, 1), "coverage-acoustic": (1, 1, 0),
                 "novelty-acoustic": (1, 0, 1), "local": (1, 1, 1),
-                "uniform-sampling": (1, 1, 1)}[reward]
+                "uniform-sampling": (1, 1, 1), "activerir-uniform-prior": (1, 1, 1)}[reward]
     assert tuple(int(v) for v in on.values()) == expected
     assert r.scope == ("local" if reward == "local" else "global")
     scenes = load_scenes("train", "tiny", tiny_root, None)
@@ -362,6 +362,28 @@ def test_uniform_sampling_policy_samples_on_the_schedule_and_learns_only_motions
     probs = torch.softmax(masked, -1)
     assert torch.allclose(probs[0], torch.tensor([0, 1, 0, 1, 0, 1.0]) / 3)
     assert torch.allclose(probs[1], torch.tensor([1, 0, 1, 0, 1, 0.0]) / 3)
+
+
+def test_uniform_prior_leans_the_sample_bit_toward_the_schedule(tiny_root, tmp_path) -> None:
+    """--reward activerir-uniform-prior: the full reward, and a soft schedule on the sample bit
+    (beyond the paper): due, sampling is e^prior times as likely as before; not due, that
+    much less; the motions' odds are the network's, and the bit can still go either way."""
+    from activerir.models.policy import UNIFORM_PRIOR_LOGIT, uniform_sampling_prior
+
+    logits = torch.tensor([[0.0, 0.0, 1.0, 1.0, 2.0, 2.0], [0.0, 0.0, 1.0, 1.0, 2.0, 2.0]])
+    lean = uniform_sampling_prior(logits, torch.tensor([[1.0], [0.9]]),
+                                  torch.tensor([[1.0], [2 / 3]]))  # due, then not due
+    odds = (lean[:, 1::2] - lean[:, 0::2])  # sample minus not, per motion
+    assert torch.allclose(odds[0], torch.full((3,), UNIFORM_PRIOR_LOGIT))
+    assert torch.allclose(odds[1], torch.full((3,), -UNIFORM_PRIOR_LOGIT))
+    motions = torch.logsumexp(lean.view(2, 3, 2), -1)
+    assert torch.allclose(motions[:, 1] - motions[:, 0], motions.new_full((2,), 1.0))
+    train_policy(_args(tiny_root, tmp_path / "free", updates=1))
+    res = train_policy(_args(tiny_root, tmp_path / "prior", reward="activerir-uniform-prior",
+                             init_from=str(tmp_path / "free" / "last.pt"), updates=1))
+    assert res["update"] == 1
+    prior, _ = load_policy(tmp_path / "prior" / "last.pt")
+    assert prior.config.sampling == "uniform-prior"
 
 
 # ------------------------------------------------------------------------------ reward batching

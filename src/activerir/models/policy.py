@@ -46,7 +46,10 @@ FROZEN_OBS_KEYS = ("rgb", "depth", "map", "echo", "pose", "time_left", "samples_
 FROZEN_INPUT_KEYS = ("view_feat", "map", "echo_feat", "pose", "time_left", "samples_left")
 #: the guide's observation (:mod:`activerir.agents.guide`), and the guides a policy can read
 HINT_KEY, GUIDES = "hint", ("none", "frontier")
-SAMPLINGS = ("policy", "uniform")
+SAMPLINGS = ("policy", "uniform", "uniform-prior")
+#: ``sampling="uniform-prior"``: added to the sample actions' logits when the uniform schedule
+#: is due, taken from them when it is not (a soft schedule; the policy may still deviate)
+UNIFORM_PRIOR_LOGIT = 3.0
 #: logit of an action the uniform sampling schedule rules out (finite: no NaN in the entropy)
 MASKED_LOGIT = -1e9
 
@@ -99,7 +102,9 @@ class PolicyConfig:
     action is fixed by the schedule of the uniform baseline (a sample every T / N steps, from
     the first: due when ``samples_left >= time_left``), the other actions are masked out, and
     the policy chooses only the motions (Table II's "Uniform" row: a passive sampler trained
-    with the audio-visual reward)"""
+    with the audio-visual reward), or ``uniform-prior``: that schedule as a soft prior, the
+    sample actions' logits raised by :data:`UNIFORM_PRIOR_LOGIT` where it is due and lowered
+    where it is not (beyond the paper)"""
 
     def __post_init__(self) -> None:
         if len(self.widths) != len(self.blocks):
@@ -418,6 +423,8 @@ class ActiveRIRPolicy(nn.Module):
             logits = logits + self.hint_actor(obs[HINT_KEY].to(torch.float32))
         if self.config.sampling == "uniform":
             logits = uniform_sampling_mask(logits, obs["time_left"], obs["samples_left"])
+        elif self.config.sampling == "uniform-prior":
+            logits = uniform_sampling_prior(logits, obs["time_left"], obs["samples_left"])
         return logits, self.critic(y)[..., 0], h[0]
 
     @torch.no_grad()
@@ -453,6 +460,16 @@ def uniform_sampling_mask(logits: torch.Tensor, time_left: torch.Tensor,
     bit = torch.arange(logits.shape[-1], device=logits.device) % 2 == 1  # (6,) sample actions
     keep = bit == due[..., None]  # (..., 6)
     return logits.masked_fill(~keep, MASKED_LOGIT)
+
+
+def uniform_sampling_prior(logits: torch.Tensor, time_left: torch.Tensor,
+                           samples_left: torch.Tensor) -> torch.Tensor:
+    """``logits`` (..., 6) with :data:`UNIFORM_PRIOR_LOGIT` added to the sample actions
+    where the uniform schedule is due and taken from them where it is not."""
+    due = uniform_sampling_due(time_left.to(logits.dtype), samples_left.to(logits.dtype))
+    bit = (torch.arange(logits.shape[-1], device=logits.device) % 2 == 1).to(logits.dtype)
+    sign = due.to(logits.dtype)[..., None] * 2 - 1  # (..., 1): +1 due, -1 not
+    return logits + UNIFORM_PRIOR_LOGIT * sign * bit
 
 
 POLICY_KIND = "activerir-policy-checkpoint"

@@ -9,7 +9,9 @@ The paper's reward ablations (Table II) are named reward configs (``--reward``):
 - ``coverage-acoustic`` (V + A), ``novelty-acoustic`` (N + A);
 - ``local``: the acoustic term on the query nearest to the agent (with V + N);
 - ``uniform-sampling``: the full reward, but the policy samples on the uniform baseline's
-  schedule (every T / N steps) and learns only where to go (``PolicyConfig.sampling``).
+  schedule (every T / N steps) and learns only where to go (``PolicyConfig.sampling``);
+- ``activerir-uniform-prior`` (beyond the paper): the full reward, and that schedule as a soft
+  prior on the sample bit (``PolicyConfig.sampling = "uniform-prior"``).
 
 Every ``--val-every`` updates the policy runs ``--val-episodes`` seeded episodes on the
 validation split and the mean final STFT L1 (the renderer on the scene's evaluation queries
@@ -71,10 +73,14 @@ REWARDS: dict[str, dict[str, Any]] = {
     "novelty-acoustic": {"coverage": 0.0},
     "local": {"scope": "local"},
     "uniform-sampling": {},
+    "activerir-uniform-prior": {},
 }
 #: rewards whose policy samples on the uniform schedule (PolicyConfig.sampling) and chooses
 #: only its motions: Table II's passive "Uniform" row, trained with the full reward
 UNIFORM_SAMPLING_REWARDS = ("uniform-sampling",)
+#: rewards (the full one) whose policy's sample bit has the uniform schedule as a soft prior
+#: (``PolicyConfig.sampling = "uniform-prior"``; beyond the paper)
+UNIFORM_PRIOR_REWARDS = ("activerir-uniform-prior",)
 
 
 @dataclass(frozen=True)
@@ -133,6 +139,8 @@ class TrainPolicyArgs:
                                  "imitated by it: train the imitation with another reward and "
                                  "start from it with --init-from")
             cfg = replace(cfg, sampling="uniform")
+        elif self.reward in UNIFORM_PRIOR_REWARDS:
+            cfg = replace(cfg, sampling="uniform-prior")
         return cfg
 
     def env_config(self) -> EnvConfig:
