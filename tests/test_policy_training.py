@@ -318,6 +318,17 @@ def test_every_ablation_reward_config_weights_its_terms(reward: str, tiny_root, 
     assert train_policy(args)["update"] == 1
 
 
+def _sampling_after_init_from(tiny_root, tmp_path, reward: str, updates: int) -> str:
+    """Trains a free-sampling policy in ``tmp_path/free``, then ``updates`` more with ``reward``
+    from it (in ``tmp_path/<reward>``); the second run's ``PolicyConfig.sampling``."""
+    train_policy(_args(tiny_root, tmp_path / "free", updates=1))
+    res = train_policy(_args(tiny_root, tmp_path / reward, reward=reward,
+                             init_from=str(tmp_path / "free" / "last.pt"), updates=updates))
+    assert res["update"] == updates
+    policy, _ = load_policy(tmp_path / reward / "last.pt")
+    return policy.config.sampling
+
+
 def test_uniform_sampling_policy_samples_on_the_schedule_and_learns_only_motions(
         tiny_root, tmp_path) -> None:
     """Table II's Uniform row: --reward uniform-sampling starts from any policy of the same
@@ -328,14 +339,9 @@ def test_uniform_sampling_policy_samples_on_the_schedule_and_learns_only_motions
     with pytest.raises(ValueError, match="fixes when the policy samples"):
         train_policy(_args(tiny_root, tmp_path / "x", reward="uniform-sampling",
                            imitate="frontier"))
-    train_policy(_args(tiny_root, tmp_path / "free", updates=1))
-    res = train_policy(_args(tiny_root, tmp_path / "uni", reward="uniform-sampling",
-                             init_from=str(tmp_path / "free" / "last.pt"), updates=2))
-    assert res["update"] == 2
-    uni, _ = load_policy(tmp_path / "uni" / "last.pt")
-    assert uni.config.sampling == "uniform"
+    assert _sampling_after_init_from(tiny_root, tmp_path, "uniform-sampling", 2) == "uniform"
     # the same weights, freed to sample when they like, do not keep to the schedule
-    for name in ("uni", "free"):
+    for name in ("uniform-sampling", "free"):
         env = ActiveAcousticSamplingEnv("test", "tiny", data_root=tiny_root, time_budget=12,
                                         sample_budget=3)
         bits, motions = [], []
@@ -348,7 +354,7 @@ def test_uniform_sampling_policy_samples_on_the_schedule_and_learns_only_motions
                 motions.append(a // 2)
                 obs, _, _, _, info = env.step(a)
         schedule = [int(t % 4 == 0) for t in range(12)] * 4  # t = 0, 4, 8 of each episode
-        if name == "uni":
+        if name == "uniform-sampling":
             assert bits == schedule
             assert len(set(motions)) > 1  # the motions are the policy's
         else:
@@ -378,12 +384,8 @@ def test_uniform_prior_leans_the_sample_bit_toward_the_schedule(tiny_root, tmp_p
     assert torch.allclose(odds[1], torch.full((3,), -UNIFORM_PRIOR_LOGIT))
     motions = torch.logsumexp(lean.view(2, 3, 2), -1)
     assert torch.allclose(motions[:, 1] - motions[:, 0], motions.new_full((2,), 1.0))
-    train_policy(_args(tiny_root, tmp_path / "free", updates=1))
-    res = train_policy(_args(tiny_root, tmp_path / "prior", reward="activerir-uniform-prior",
-                             init_from=str(tmp_path / "free" / "last.pt"), updates=1))
-    assert res["update"] == 1
-    prior, _ = load_policy(tmp_path / "prior" / "last.pt")
-    assert prior.config.sampling == "uniform-prior"
+    assert _sampling_after_init_from(tiny_root, tmp_path, "activerir-uniform-prior",
+                                     1) == "uniform-prior"
 
 
 # ------------------------------------------------------------------------------ reward batching
