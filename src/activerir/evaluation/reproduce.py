@@ -187,10 +187,9 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     report = evaluate_agents(eval_args, progress=a.progress)
     by_reward = {r: _label(report, str(p), labels) for r, p in ablations.items()}
     policy = _label(report, str(weights["activerir"]), labels) if weights else None
-    # per-episode curves for Table I's agents; Table II's rows keep their means (5 MB budget)
-    write_json_atomic(out / "agents.json", compact_curves(report, curves_of=[
-        n for n in report["agents"] if n == policy or n not in by_reward.values()]))
     table_i = _table_i_report(report, policy, set(by_reward.values()))
+    # per-episode curves for Table I's agents; Table II's rows keep their means (5 MB budget)
+    write_json_atomic(out / "agents.json", compact_curves(report, curves_of=table_i["agents"]))
     plot_curves(table_i, out / "fig3_error_vs_step.png")  # the paper's Fig. 3: Table I's agents
     noise = None
     if a.pose_noise and policy is not None:  # the paper's robustness row, the same episodes

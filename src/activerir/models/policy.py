@@ -452,24 +452,30 @@ def uniform_sampling_due(time_left: torch.Tensor, samples_left: torch.Tensor) ->
     return (left > 0) & (left >= time_left[..., 0] - 1e-4)
 
 
-def uniform_sampling_mask(logits: torch.Tensor, time_left: torch.Tensor,
-                          samples_left: torch.Tensor) -> torch.Tensor:
-    """``logits`` (..., 6) with the actions whose sample bit (action % 2) disagrees with the
-    uniform schedule set to :data:`MASKED_LOGIT`."""
+def _schedule_agrees(logits: torch.Tensor, time_left: torch.Tensor,
+                     samples_left: torch.Tensor) -> torch.Tensor:
+    """(..., 6) bool: whether each action's sample bit (action % 2) is what the uniform
+    schedule does now."""
     due = uniform_sampling_due(time_left.to(logits.dtype), samples_left.to(logits.dtype))
     bit = torch.arange(logits.shape[-1], device=logits.device) % 2 == 1  # (6,) sample actions
-    keep = bit == due[..., None]  # (..., 6)
-    return logits.masked_fill(~keep, MASKED_LOGIT)
+    return bit == due[..., None]
+
+
+def uniform_sampling_mask(logits: torch.Tensor, time_left: torch.Tensor,
+                          samples_left: torch.Tensor) -> torch.Tensor:
+    """``logits`` (..., 6) with the actions whose sample bit disagrees with the uniform
+    schedule set to :data:`MASKED_LOGIT`."""
+    return logits.masked_fill(~_schedule_agrees(logits, time_left, samples_left), MASKED_LOGIT)
 
 
 def uniform_sampling_prior(logits: torch.Tensor, time_left: torch.Tensor,
                            samples_left: torch.Tensor) -> torch.Tensor:
     """``logits`` (..., 6) with :data:`UNIFORM_PRIOR_LOGIT` added to the sample actions
     where the uniform schedule is due and taken from them where it is not."""
-    due = uniform_sampling_due(time_left.to(logits.dtype), samples_left.to(logits.dtype))
-    bit = (torch.arange(logits.shape[-1], device=logits.device) % 2 == 1).to(logits.dtype)
-    sign = due.to(logits.dtype)[..., None] * 2 - 1  # (..., 1): +1 due, -1 not
-    return logits + UNIFORM_PRIOR_LOGIT * sign * bit
+    agrees = _schedule_agrees(logits, time_left, samples_left)
+    bit = torch.arange(logits.shape[-1], device=logits.device) % 2 == 1
+    # a sample action moves by +-prior (+ where it agrees); skipping actions stay
+    return logits + UNIFORM_PRIOR_LOGIT * bit * (agrees.to(logits.dtype) * 2 - 1)
 
 
 POLICY_KIND = "activerir-policy-checkpoint"

@@ -75,12 +75,10 @@ REWARDS: dict[str, dict[str, Any]] = {
     "uniform-sampling": {},
     "activerir-uniform-prior": {},
 }
-#: rewards whose policy samples on the uniform schedule (PolicyConfig.sampling) and chooses
-#: only its motions: Table II's passive "Uniform" row, trained with the full reward
-UNIFORM_SAMPLING_REWARDS = ("uniform-sampling",)
-#: rewards (the full one) whose policy's sample bit has the uniform schedule as a soft prior
-#: (``PolicyConfig.sampling = "uniform-prior"``; beyond the paper)
-UNIFORM_PRIOR_REWARDS = ("activerir-uniform-prior",)
+#: rewards (the full one) whose policy's sample bit follows the uniform schedule
+#: (``PolicyConfig.sampling``): "uniform", Table II's passive "Uniform" row, chooses only its
+#: motions; "uniform-prior" (beyond the paper) has the schedule as a soft prior
+REWARD_SAMPLING = {"uniform-sampling": "uniform", "activerir-uniform-prior": "uniform-prior"}
 
 
 @dataclass(frozen=True)
@@ -131,17 +129,13 @@ class TrainPolicyArgs:
 
     def policy_config(self) -> PolicyConfig:
         """The preset's policy config (sampling on the uniform schedule for such a reward)."""
-        cfg = PolicyConfig.preset_config(self.preset)
-        if self.reward in UNIFORM_SAMPLING_REWARDS:
-            if self.imitate:
-                raise ValueError(f"--reward {self.reward} fixes when the policy samples; a "
-                                 f"teacher's samples (--imitate {self.imitate}) cannot be "
-                                 "imitated by it: train the imitation with another reward and "
-                                 "start from it with --init-from")
-            cfg = replace(cfg, sampling="uniform")
-        elif self.reward in UNIFORM_PRIOR_REWARDS:
-            cfg = replace(cfg, sampling="uniform-prior")
-        return cfg
+        sampling = REWARD_SAMPLING.get(self.reward, "policy")
+        if sampling == "uniform" and self.imitate:
+            raise ValueError(f"--reward {self.reward} fixes when the policy samples; a "
+                             f"teacher's samples (--imitate {self.imitate}) cannot be "
+                             "imitated by it: train the imitation with another reward and "
+                             "start from it with --init-from")
+        return replace(PolicyConfig.preset_config(self.preset), sampling=sampling)
 
     def env_config(self) -> EnvConfig:
         if self.reward not in REWARDS:
