@@ -333,6 +333,21 @@ def test_publish_policy_writes_weights_and_a_card(policy_run, tiny_root, tmp_pat
                                          out=str(tmp_path / "w2" / "p.pt")))
 
 
+def test_card_compute_adds_up_every_warm_started_run() -> None:
+    from activerir.evaluation.weights import _compute_line
+
+    first = {"steps": 1000, "wall_s": 3600.0, "runs": 1}
+    second = {"steps": 200, "wall_s": 360.0, "runs": 2,
+              "init_from": {"checkpoint": "a.pt", **first}}
+    third = {"steps": 30, "wall_s": 36.0, "runs": 1,
+             "init_from": {"checkpoint": "b.pt", **second}}
+    line = _compute_line(third)
+    assert line.startswith("- total compute: 30 environment steps, 0.01 h wall over 1 run(s)")
+    assert "`b.pt` (200 steps" in line and "`a.pt` (1,000 steps" in line
+    assert "with them 1,230 steps, 1.11 h over 4 runs" in line
+    assert "warm start" not in _compute_line(first)
+
+
 def test_agent_labels_name_policies_by_run_or_file() -> None:
     from activerir.agents.rollout import agent_label
 

@@ -297,7 +297,8 @@ def test_every_ablation_reward_config_weights_its_terms(reward: str, tiny_root, 
     expected = {"activerir": (1, 1, 1), "coverage": (0, 1, 0), "novelty": (0, 0, 1),
                 "exploration": (0, 1, 1), "coverage-acoustic": (1, 1, 0),
                 "novelty-acoustic": (1, 0, 1), "local": (1, 1, 1),
-                "uniform-sampling": (1, 1, 1), "activerir-uniform-prior": (1, 1, 1)}[reward]
+                "uniform-sampling": (1, 1, 1), "activerir-uniform-prior": (1, 1, 1),
+                "spread-sampling": (1, 1, 1), "activerir-spread-prior": (1, 1, 1)}[reward]
     assert tuple(int(v) for v in on.values()) == expected
     assert r.scope == ("local" if reward == "local" else "global")
     scenes = load_scenes("train", "tiny", tiny_root, None)
@@ -386,6 +387,45 @@ def test_uniform_prior_leans_the_sample_bit_toward_the_schedule(tiny_root, tmp_p
     assert torch.allclose(motions[:, 1] - motions[:, 0], motions.new_full((2,), 1.0))
     assert _sampling_after_init_from(tiny_root, tmp_path, "activerir-uniform-prior",
                                      1) == "uniform-prior"
+
+
+def test_spread_schedule_samples_new_places_on_pace(tiny_root, tmp_path) -> None:
+    """The spread schedule (beyond the paper) reads the map observation: the first sample at
+    once; later ones where no earlier sample lies within the radius, unless the agent is well
+    ahead of the uniform schedule; near an earlier sample only once it falls behind; never
+    with the budget spent. --reward activerir-spread-prior leans a policy toward it."""
+    from activerir.models.policy import spread_sampling_due
+
+    s = 64
+    maps = torch.zeros(7, s, s, 4, dtype=torch.uint8)
+    maps[1:, 32, 32 + 15, 3] = 255  # an earlier sample 1.5 m from the agent
+    maps[6, 32, 32 + 15, 3] = 0
+    maps[6, 32 - 25, 32, 3] = 255  # ... or one 2.5 m away
+    # (time left, samples left) as fractions of T and N
+    pace = torch.tensor([[1.0, 1.0],     # nothing sampled yet: due
+                         [0.5, 0.5],     # on pace, an earlier sample near: not due
+                         [0.5, 0.65],    # 3 of 20 behind, it within 2 m but not 1 m: due
+                         [0.5, 0.75],    # 5 of 20 behind: due wherever the agent stands
+                         [0.5, 0.0],     # budget spent: never
+                         [0.5, 0.35],    # 3 ahead and near: not due
+                         [0.5, 0.45],    # 1 ahead, the nearest sample 2.5 m away: due
+                         [0.04, 0.1]])   # near the end, 2 left with 8 steps: due anywhere
+    maps = torch.cat([maps, maps[1:2]])
+    due = spread_sampling_due(maps, pace[:, :1], pace[:, 1:], radius_cells=20)
+    assert due.tolist() == [True, False, True, True, False, False, True, True]
+    maps[2, 32, 32 + 15, 3] = 0
+    maps[2, 32, 32 + 9, 3] = 255  # behind, and the earlier sample under 1 m away: still not
+    assert not bool(spread_sampling_due(maps[2:3], pace[2:3, :1], pace[2:3, 1:], 20)[0])
+    maps[2, 32, 32 + 9, 3] = 0
+    maps[2, 32, 32 + 11, 3] = 255  # behind, and 1.1 m away: due
+    assert bool(spread_sampling_due(maps[2:3], pace[2:3, :1], pace[2:3, 1:], 20)[0])
+    maps[1, 32, 32 + 15, 3] = 0
+    maps[1, 32 + 20, 32, 3] = 255  # on pace, and the earlier sample two 1 m steps away: due
+    assert bool(spread_sampling_due(maps[1:2], pace[1:2, :1], pace[1:2, 1:], 20)[0])
+    assert _sampling_after_init_from(tiny_root, tmp_path, "activerir-spread-prior",
+                                     1) == "spread-prior"
+    with pytest.raises(ValueError, match="spread_cells"):
+        PolicyConfig(spread_cells=1)
 
 
 # ------------------------------------------------------------------------------ reward batching

@@ -130,6 +130,8 @@ def agent_key(name: str) -> str:
 
     policy, _ = load_policy(name)
     cfg = asdict(policy.config)
+    if not str(cfg.get("sampling")).startswith("spread"):  # as before the spread schedule
+        cfg.pop("spread_cells", None)
     if cfg.get("sampling") == "policy":  # keys as before the sampling field existed
         del cfg["sampling"]
     if cfg.get("guide") == "none":  # an unguided policy's key as before the guide existed

@@ -217,14 +217,27 @@ def train_command(args: dict[str, Any]) -> str:
     return "activerir train-policy" + changed_flags(TrainPolicyArgs(**kw))
 
 
+def _warm_chain(totals: dict[str, Any]) -> list[dict[str, Any]]:
+    """The runs a policy's compute totals stand on: its own, then each warm start's in turn."""
+    chain = [totals]
+    while isinstance(chain[-1].get("init_from"), dict):
+        chain.append(chain[-1]["init_from"])
+    return chain
+
+
 def _compute_line(totals: dict[str, Any]) -> str:
-    """The card's line on a policy's training compute (all runs that continued it)."""
+    """The card's line on a policy's training compute: this run's, and the sum over every run
+    it was warm-started from, each warm start named."""
+    chain = _warm_chain(totals)
     line = (f"- total compute: {totals['steps']:,} environment steps, "
             f"{totals['wall_s'] / 3600:.2f} h wall over {totals['runs']} run(s)")
-    warm = totals.get("init_from")
-    if warm:
-        line += (f", after a warm start from `{warm['checkpoint']}` ({warm['steps']:,} steps, "
-                 f"{warm['wall_s'] / 3600:.2f} h)")
+    if len(chain) > 1:
+        starts = ", ".join(f"`{w['checkpoint']}` ({w['steps']:,} steps, {w['wall_s'] / 3600:.2f} h)"
+                           for w in chain[1:])
+        line += (f", after warm starts from {starts}; with them "
+                 f"{sum(int(w['steps']) for w in chain):,} steps, "
+                 f"{sum(float(w['wall_s']) for w in chain) / 3600:.2f} h over "
+                 f"{sum(int(w.get('runs', 1)) for w in chain)} runs")
     return line
 
 

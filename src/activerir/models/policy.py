@@ -46,10 +46,18 @@ FROZEN_OBS_KEYS = ("rgb", "depth", "map", "echo", "pose", "time_left", "samples_
 FROZEN_INPUT_KEYS = ("view_feat", "map", "echo_feat", "pose", "time_left", "samples_left")
 #: the guide's observation (:mod:`activerir.agents.guide`), and the guides a policy can read
 HINT_KEY, GUIDES = "hint", ("none", "frontier")
-SAMPLINGS = ("policy", "uniform", "uniform-prior")
-#: ``sampling="uniform-prior"``: added to the sample actions' logits when the uniform schedule
-#: is due, taken from them when it is not (a soft schedule; the policy may still deviate)
+SAMPLINGS = ("policy", "uniform", "uniform-prior", "spread", "spread-prior")
+#: ``sampling="uniform-prior"`` (and ``"spread-prior"``): added to the sample actions' logits
+#: when the schedule is due, taken from them when it is not (a soft schedule; the policy may
+#: still deviate)
 UNIFORM_PRIOR_LOGIT = 3.0
+#: the spread schedule's pacing (``sampling="spread"``), in fractions of the sample budget:
+#: it samples on reaching a place with no sample near unless it is this far ahead of the
+#: uniform schedule, and falls back to sampling wherever it stands once it is twice this far
+#: behind (2 and 4 samples of N = 20)
+SPREAD_PACE = 0.1
+#: the map observation's channel that marks where samples were taken (env.mapping)
+SAMPLED_CHANNEL = 3
 #: logit of an action the uniform sampling schedule rules out (finite: no NaN in the entropy)
 MASKED_LOGIT = -1e9
 
@@ -104,7 +112,13 @@ class PolicyConfig:
     the policy chooses only the motions (Table II's "Uniform" row: a passive sampler trained
     with the audio-visual reward), or ``uniform-prior``: that schedule as a soft prior, the
     sample actions' logits raised by :data:`UNIFORM_PRIOR_LOGIT` where it is due and lowered
-    where it is not (beyond the paper)"""
+    where it is not (beyond the paper); ``spread`` and ``spread-prior``: the same with the
+    spread schedule (:func:`spread_sampling_due`: a sample on reaching a place with no earlier
+    sample within ``spread_cells`` map cells, paced against the uniform schedule; beyond the
+    paper)"""
+    spread_cells: int = 20
+    """the spread schedule's radius in map cells (20 cells of 0.1 m: 2 m): a place with an
+    earlier sample this close is not sampled again while the schedule is on pace"""
 
     def __post_init__(self) -> None:
         if len(self.widths) != len(self.blocks):
@@ -121,6 +135,8 @@ class PolicyConfig:
         if self.sampling not in SAMPLINGS:
             raise ValueError(f"sampling {self.sampling!r}: expected one of "
                              f"{', '.join(SAMPLINGS)}")
+        if self.spread_cells < 2:
+            raise ValueError(f"spread_cells {self.spread_cells}: expected >= 2 map cells")
 
     @property
     def guided(self) -> bool:
@@ -421,11 +437,22 @@ class ActiveRIRPolicy(nn.Module):
         logits = self.actor(y)
         if self.hint_actor is not None:
             logits = logits + self.hint_actor(obs[HINT_KEY].to(torch.float32))
-        if self.config.sampling == "uniform":
-            logits = uniform_sampling_mask(logits, obs["time_left"], obs["samples_left"])
-        elif self.config.sampling == "uniform-prior":
-            logits = uniform_sampling_prior(logits, obs["time_left"], obs["samples_left"])
+        if self.config.sampling != "policy":
+            logits = self.schedule_logits(logits, obs)
         return logits, self.critic(y)[..., 0], h[0]
+
+    def schedule_logits(self, logits: torch.Tensor, obs: dict[str, torch.Tensor]
+                        ) -> torch.Tensor:
+        """``logits`` (..., 6) under the config's sampling schedule: masked to it (``uniform``,
+        ``spread``) or with it as a soft prior (``uniform-prior``, ``spread-prior``)."""
+        mode = self.config.sampling
+        if mode.startswith("spread"):
+            due = spread_sampling_due(obs["map"], obs["time_left"], obs["samples_left"],
+                                      self.config.spread_cells)
+        else:
+            due = uniform_sampling_due(obs["time_left"].to(logits.dtype),
+                                       obs["samples_left"].to(logits.dtype))
+        return apply_schedule(logits, due, soft=mode.endswith("-prior"))
 
     @torch.no_grad()
     def act(self, obs: dict[str, torch.Tensor], state: torch.Tensor, starts: torch.Tensor,
@@ -452,30 +479,56 @@ def uniform_sampling_due(time_left: torch.Tensor, samples_left: torch.Tensor) ->
     return (left > 0) & (left >= time_left[..., 0] - 1e-4)
 
 
-def _schedule_agrees(logits: torch.Tensor, time_left: torch.Tensor,
-                     samples_left: torch.Tensor) -> torch.Tensor:
-    """(..., 6) bool: whether each action's sample bit (action % 2) is what the uniform
-    schedule does now."""
-    due = uniform_sampling_due(time_left.to(logits.dtype), samples_left.to(logits.dtype))
+def spread_sampling_due(map_obs: torch.Tensor, time_left: torch.Tensor,
+                        samples_left: torch.Tensor, radius_cells: int) -> torch.Tensor:
+    """(...,) bool: the spread schedule samples now. Read from one observation: ``map_obs``
+    (..., S, S, 4) the egocentric map crop (the agent at pixel (S/2, S/2); channel
+    :data:`SAMPLED_CHANNEL` marks the cells of earlier samples), ``time_left`` and
+    ``samples_left`` (..., 1) as fractions of T and N. Due, while samples are left, for the
+    first sample; where no earlier sample lies closer than ``radius_cells`` and the agent is less
+    than :data:`SPREAD_PACE` of the budget ahead of the uniform schedule; where none lies closer
+    than half that radius and it is more than that behind; and anywhere once it is twice that
+    behind or has more than twice the uniform schedule's share of the budget left (near the
+    end: so the budget is spent)."""
+    s = map_obs.shape[-2]
+    off = torch.arange(s, device=map_obs.device) - s // 2
+    d2 = off[:, None] ** 2 + off[None, :] ** 2  # (S, S) squared distance in cells
+    sampled = map_obs[..., SAMPLED_CHANNEL] > 0  # (..., S, S)
+    near = (sampled & (d2 < radius_cells ** 2)).flatten(-2).any(-1)
+    close = (sampled & (4 * d2 < radius_cells ** 2)).flatten(-2).any(-1)
+    left = samples_left[..., 0].to(torch.float32)
+    behind = left - time_left[..., 0].to(torch.float32)  # > 0: behind the uniform schedule
+    first = left >= 1.0 - 1e-4
+    # the fallback: far behind, or (near the end) more than twice as many left as the time
+    spend = (behind > 2 * SPREAD_PACE) | (left > 2 * time_left[..., 0].to(torch.float32))
+    due = first | (~near & (behind > -SPREAD_PACE)) | (~close & (behind > SPREAD_PACE)) | spend
+    return (left > 0) & due
+
+
+def apply_schedule(logits: torch.Tensor, due: torch.Tensor, soft: bool) -> torch.Tensor:
+    """``logits`` (..., 6) under a sampling schedule that is ``due`` (...,) now: the actions
+    whose sample bit (action % 2) disagrees with it set to :data:`MASKED_LOGIT`, or, ``soft``,
+    the sample actions' logits raised by :data:`UNIFORM_PRIOR_LOGIT` where it is due and
+    lowered by as much where it is not (skipping actions stay)."""
     bit = torch.arange(logits.shape[-1], device=logits.device) % 2 == 1  # (6,) sample actions
-    return bit == due[..., None]
+    agrees = bit == due[..., None]
+    if soft:
+        return logits + UNIFORM_PRIOR_LOGIT * bit * (agrees.to(logits.dtype) * 2 - 1)
+    return logits.masked_fill(~agrees, MASKED_LOGIT)
 
 
 def uniform_sampling_mask(logits: torch.Tensor, time_left: torch.Tensor,
                           samples_left: torch.Tensor) -> torch.Tensor:
-    """``logits`` (..., 6) with the actions whose sample bit disagrees with the uniform
-    schedule set to :data:`MASKED_LOGIT`."""
-    return logits.masked_fill(~_schedule_agrees(logits, time_left, samples_left), MASKED_LOGIT)
+    """``logits`` (..., 6) masked to the uniform schedule (:func:`apply_schedule`)."""
+    due = uniform_sampling_due(time_left.to(logits.dtype), samples_left.to(logits.dtype))
+    return apply_schedule(logits, due, soft=False)
 
 
 def uniform_sampling_prior(logits: torch.Tensor, time_left: torch.Tensor,
                            samples_left: torch.Tensor) -> torch.Tensor:
-    """``logits`` (..., 6) with :data:`UNIFORM_PRIOR_LOGIT` added to the sample actions
-    where the uniform schedule is due and taken from them where it is not."""
-    agrees = _schedule_agrees(logits, time_left, samples_left)
-    bit = torch.arange(logits.shape[-1], device=logits.device) % 2 == 1
-    # a sample action moves by +-prior (+ where it agrees); skipping actions stay
-    return logits + UNIFORM_PRIOR_LOGIT * bit * (agrees.to(logits.dtype) * 2 - 1)
+    """``logits`` (..., 6) with the uniform schedule as a soft prior (:func:`apply_schedule`)."""
+    due = uniform_sampling_due(time_left.to(logits.dtype), samples_left.to(logits.dtype))
+    return apply_schedule(logits, due, soft=True)
 
 
 POLICY_KIND = "activerir-policy-checkpoint"

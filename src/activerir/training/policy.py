@@ -11,7 +11,11 @@ The paper's reward ablations (Table II) are named reward configs (``--reward``):
 - ``uniform-sampling``: the full reward, but the policy samples on the uniform baseline's
   schedule (every T / N steps) and learns only where to go (``PolicyConfig.sampling``);
 - ``activerir-uniform-prior`` (beyond the paper): the full reward, and that schedule as a soft
-  prior on the sample bit (``PolicyConfig.sampling = "uniform-prior"``).
+  prior on the sample bit (``PolicyConfig.sampling = "uniform-prior"``);
+- ``spread-sampling`` and ``activerir-spread-prior`` (beyond the paper): the same with the
+  spread schedule (a sample on reaching a place 2 m from every earlier one, paced against the
+  uniform schedule; read from the map observation) fixed, or as a soft prior
+  (``PolicyConfig.sampling`` ``spread`` and ``spread-prior``).
 
 Every ``--val-every`` updates the policy runs ``--val-episodes`` seeded episodes on the
 validation split and the mean final STFT L1 (the renderer on the scene's evaluation queries
@@ -74,11 +78,15 @@ REWARDS: dict[str, dict[str, Any]] = {
     "local": {"scope": "local"},
     "uniform-sampling": {},
     "activerir-uniform-prior": {},
+    "spread-sampling": {},
+    "activerir-spread-prior": {},
 }
-#: rewards (the full one) whose policy's sample bit follows the uniform schedule
+#: rewards (the full one) whose policy's sample bit follows a schedule
 #: (``PolicyConfig.sampling``): "uniform", Table II's passive "Uniform" row, chooses only its
-#: motions; "uniform-prior" (beyond the paper) has the schedule as a soft prior
-REWARD_SAMPLING = {"uniform-sampling": "uniform", "activerir-uniform-prior": "uniform-prior"}
+#: motions; "uniform-prior" (beyond the paper) has the schedule as a soft prior; "spread" and
+#: "spread-prior" (beyond the paper) the same with the spread schedule
+REWARD_SAMPLING = {"uniform-sampling": "uniform", "activerir-uniform-prior": "uniform-prior",
+                   "spread-sampling": "spread", "activerir-spread-prior": "spread-prior"}
 
 
 @dataclass(frozen=True)
@@ -130,7 +138,7 @@ class TrainPolicyArgs:
     def policy_config(self) -> PolicyConfig:
         """The preset's policy config (sampling on the uniform schedule for such a reward)."""
         sampling = REWARD_SAMPLING.get(self.reward, "policy")
-        if sampling == "uniform" and self.imitate:
+        if sampling in ("uniform", "spread") and self.imitate:
             raise ValueError(f"--reward {self.reward} fixes when the policy samples; a "
                              f"teacher's samples (--imitate {self.imitate}) cannot be "
                              "imitated by it: train the imitation with another reward and "
