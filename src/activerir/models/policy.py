@@ -497,10 +497,11 @@ def spread_sampling_due(map_obs: torch.Tensor, time_left: torch.Tensor,
     near = (sampled & (d2 < radius_cells ** 2)).flatten(-2).any(-1)
     close = (sampled & (4 * d2 < radius_cells ** 2)).flatten(-2).any(-1)
     left = samples_left[..., 0].to(torch.float32)
-    behind = left - time_left[..., 0].to(torch.float32)  # > 0: behind the uniform schedule
+    time = time_left[..., 0].to(torch.float32)
+    behind = left - time  # > 0: behind the uniform schedule
     first = left >= 1.0 - 1e-4
     # the fallback: far behind, or (near the end) more than twice as many left as the time
-    spend = (behind > 2 * SPREAD_PACE) | (left > 2 * time_left[..., 0].to(torch.float32))
+    spend = (behind > 2 * SPREAD_PACE) | (left > 2 * time)
     due = first | (~near & (behind > -SPREAD_PACE)) | (~close & (behind > SPREAD_PACE)) | spend
     return (left > 0) & due
 
