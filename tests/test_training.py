@@ -156,3 +156,67 @@ def test_waveform_metrics_score_against_the_low_noise_ground_truth(tiny_data):
     assert np.nanmax(exact["rt60_error_s"]) < 1e-3
     single = score(stft_mag(d.eval_wave.astype(np.float32), d.spec_profile).numpy(), d)
     assert np.nanmean(single["drr_error_db"]) > 0.05
+
+
+def test_basis_decoder_starts_from_the_principal_components_of_its_examples():
+    from activerir.models.fsrir import BasisDecoder, FSRIRConfig
+
+    cfg = FSRIRConfig.preset_config("tiny-lite")
+    dec = BasisDecoder(cfg)
+    gen = torch.Generator().manual_seed(0)
+    n = int(np.prod(cfg.spec_shape))
+    # examples in a subspace of fewer dimensions than the basis: reconstructed exactly
+    y = -6 + torch.randn(200, 5, generator=gen) @ torch.randn(5, n, generator=gen)
+    coef = dec.init_from_outputs(y.view(200, *cfg.spec_shape))
+    assert coef.shape == (200, cfg.dec_basis)
+    rec = dec.mean + coef @ dec.basis
+    assert torch.allclose(rec, y, atol=1e-3)
+    assert abs(float(coef[:, 0].std()) - 1.0) < 0.05  # unit coefficients are typical
+    with pytest.raises(ValueError, match="at least R"):
+        dec.init_from_outputs(y[:3].view(3, *cfg.spec_shape))
+
+
+def test_lite_config_checks_its_pooling():
+    from activerir.models.fsrir import FSRIRConfig
+
+    with pytest.raises(ValueError, match="visual_pool must divide image_size"):
+        FSRIRConfig.preset_config("cpu-lite", visual_pool=3)
+    with pytest.raises(ValueError, match="dec_basis"):
+        FSRIRConfig.preset_config("cpu", dec_basis=-1)
+
+
+def test_distilled_student_imitates_its_teacher(run, tiny_root, tmp_path, tiny_data):
+    from activerir.data.contexts import (context_from_indices, eval_queries,
+                                         random_context_indices)
+    from activerir.models.fsrir import FSRIR, FSRIRConfig
+    from activerir.training.distill import DistillRendererArgs, distill_renderer
+
+    _, out, _ = run
+    args = DistillRendererArgs(teacher=str(out / "best.pt"), preset="tiny-lite",
+                               data_profile="tiny", root=str(tiny_root), out=str(tmp_path / "d"),
+                               decoder_batches=6, decoder_steps=300, encoder_steps=60, batch=2,
+                               max_context=5, progress=False)
+    res = distill_renderer(args)
+    teacher = load_checkpoint(out / "best.pt").model
+    student = load_checkpoint(tmp_path / "d" / "distilled.pt").model
+    assert student.config.preset == "tiny-lite" and student.config.echo_pool == 2
+    assert all(k.startswith("spec_decoder.") for k in res["learned"])
+    # the shared parts are the teacher's own tensors
+    t_sd = teacher.state_dict()
+    assert torch.equal(student.state_dict()["encoder.layers.0.linear1.weight"],
+                       t_sd["encoder.layers.0.linear1.weight"])
+    # closer to the teacher's predictions than the same student before distillation
+    fresh = FSRIR(FSRIRConfig.preset_config("tiny-lite"))
+    d = tiny_data["test"][0]
+    ctx = context_from_indices(d, random_context_indices(d, 4, 0, 0, 0))
+    want = np.log(teacher.predict(ctx, eval_queries(d)))
+    got = np.log(student.predict(ctx, eval_queries(d)))
+    before = np.log(fresh.predict(ctx, eval_queries(d)))
+    assert np.abs(got - want).mean() < 0.5 * np.abs(before - want).mean()
+    # a teacher of another architecture cannot give the shared tensors
+    with pytest.raises(ValueError, match="cannot give the student"):
+        distill_renderer(DistillRendererArgs(teacher=str(out / "best.pt"), preset="cpu-lite",
+                                             data_profile="tiny", root=str(tiny_root),
+                                             out=str(tmp_path / "bad"), progress=False))
+    with pytest.raises(ValueError, match="convolutional decoder"):
+        distill_renderer(replace(args, preset="tiny", out=str(tmp_path / "bad2")))

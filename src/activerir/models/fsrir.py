@@ -112,6 +112,19 @@ class FSRIRConfig:
     initialisation, so a checkpoint without it warm-starts unchanged. Not in FS-RIR"""
     out_bias_init: float = -6.0
     """initial output log magnitude (about a typical RIR bin's), so training starts near data"""
+    dec_basis: int = 0
+    """0: the convolutional spectrogram decoder above. R > 0: a basis decoder
+    (:class:`BasisDecoder`): each query's log magnitude is a learned mean plus R learned basis
+    spectrograms weighted by a small MLP of its token, a fraction of the convolutions' cost
+    (the cpu renderer's outputs are 64-dimensional: BENCHMARKS.md, session 11). Not in FS-RIR"""
+    dec_basis_hidden: int = 256
+    """hidden width of the basis decoder's MLP"""
+    echo_pool: int = 1
+    """the echo encoder reads the log-magnitude spectrogram average-pooled by this factor in
+    frequency and time (1: as is); the encoder's cost falls with the square. Not in FS-RIR"""
+    visual_pool: int = 1
+    """the visual encoder reads the views at ``image_size // visual_pool`` (area resize);
+    context sight still reads depth at ``image_size``. Not in FS-RIR"""
 
     def __post_init__(self) -> None:
         get_profile(self.spec_profile)  # raises with the known names
@@ -126,6 +139,12 @@ class FSRIRConfig:
         if self.context_sight and not self.use_visual:
             raise ValueError("context_sight reads the context's depth views: it needs "
                              "use_visual=True")
+        if self.dec_basis < 0 or self.dec_basis_hidden < 1 or self.echo_pool < 1 \
+                or self.visual_pool < 1 or self.image_size % self.visual_pool:
+            raise ValueError(f"dec_basis {self.dec_basis} must be >= 0, dec_basis_hidden "
+                             f"{self.dec_basis_hidden}, echo_pool {self.echo_pool} and "
+                             f"visual_pool {self.visual_pool} >= 1, and visual_pool must divide "
+                             f"image_size {self.image_size}")
         if len(self.dec_channels) < 1 or self.dec_out_upsample < 1:
             raise ValueError(f"dec_channels {self.dec_channels} needs the start channels and "
                              f"dec_out_upsample {self.dec_out_upsample} must be >= 1")
@@ -136,7 +155,8 @@ class FSRIRConfig:
 
     @classmethod
     def preset_config(cls, name: str, **overrides: object) -> FSRIRConfig:
-        """The named preset (``paper``, ``cpu`` or ``tiny``), with field overrides."""
+        """The named preset (``paper``, ``cpu``, ``cpu-lite``, ``tiny`` or ``tiny-lite``),
+        with field overrides."""
         presets = {
             "cpu": {},
             "paper": dict(spec_profile="paper", image_size=128, enc_widths=(64, 128, 256, 512),
@@ -146,10 +166,15 @@ class FSRIRConfig:
                           dec_start=(4, 4), dec_channels=(64, 64, 64, 32, 32, 16, 16),
                           dec_out_kernel=3, dec_out_upsample=1, query_geometry=False,
                           early_frames=0, context_sight=False, query_locality=False),
+            # beyond the paper: the cpu renderer at a fraction of its prediction cost
+            # (issue 8's 20 ms target), distilled from it (activerir distill-renderer)
+            "cpu-lite": dict(dec_basis=64, echo_pool=2, visual_pool=2, early_frames=0),
             "tiny": dict(image_size=32, enc_widths=(8, 16), enc_blocks=(1, 1), enc_stem_kernel=3,
                          d_model=32, n_heads=2, enc_layers=1, dec_layers=1, ffn=64,
                          dec_channels=(16, 8, 8)),
         }
+        presets["tiny-lite"] = {**presets["tiny"], **presets["cpu-lite"], "dec_basis": 8,
+                                "dec_basis_hidden": 32}
         if name not in presets:
             raise ValueError(f"unknown FS-RIR preset {name!r}; known: {', '.join(presets)}")
         return cls(preset=name, **{**presets[name], **overrides})  # type: ignore[arg-type]
@@ -275,6 +300,45 @@ class SpecDecoder(nn.Module):
         return h
 
 
+class BasisDecoder(nn.Module):
+    """(N, d_model) tokens -> (N, 2, F, T) log magnitude: a learned mean spectrogram plus R
+    learned basis spectrograms, weighted by a two-hidden-layer MLP of the token (not in FS-RIR).
+
+    One matrix product per batch of queries in place of a stack of convolutions per query.
+    :meth:`init_from_outputs` sets the mean and basis to the principal components of example
+    outputs (a teacher's), so distillation starts from the right subspace.
+    """
+
+    def __init__(self, cfg: FSRIRConfig) -> None:
+        super().__init__()
+        self.shape = cfg.spec_shape
+        n, r, h = int(np.prod(self.shape)), cfg.dec_basis, cfg.dec_basis_hidden
+        self.coef = nn.Sequential(nn.Linear(cfg.d_model, h), nn.ReLU(inplace=True),
+                                  nn.Linear(h, h), nn.ReLU(inplace=True), nn.Linear(h, r))
+        self.mean = nn.Parameter(torch.full((n,), float(cfg.out_bias_init)))
+        self.basis = nn.Parameter(torch.randn(r, n) / np.sqrt(n))
+
+    def forward(self, tokens: torch.Tensor) -> torch.Tensor:
+        out = torch.addmm(self.mean, self.coef(tokens), self.basis)  # (N, F * T * 2)
+        return out.view(tokens.shape[0], *self.shape)
+
+    @torch.no_grad()
+    def init_from_outputs(self, log_mag: torch.Tensor) -> torch.Tensor:
+        """Mean and basis from example outputs (M, 2, F, T) (M >= R): the mean and the top R
+        principal directions, each scaled by its component's standard deviation, so unit
+        coefficients are typical. Returns the (M, R) coefficients of the examples."""
+        y = log_mag.reshape(log_mag.shape[0], -1).float()
+        r = self.basis.shape[0]
+        if y.shape[0] < r:
+            raise ValueError(f"{y.shape[0]} example outputs for a basis of {r}: give at least R")
+        mu = y.mean(0)
+        _, s, v = torch.linalg.svd(y - mu, full_matrices=False)
+        scale = (s[:r] / np.sqrt(max(y.shape[0] - 1, 1))).clamp_min(1e-6)  # (R,)
+        self.mean.copy_(mu)
+        self.basis.copy_(v[:r] * scale[:, None])
+        return (y - mu) @ v[:r].T / scale
+
+
 class LocalityBias(nn.Module):
     """Additive cross-attention logits from query-to-sample distances (not in FS-RIR).
 
@@ -333,7 +397,7 @@ class FSRIR(nn.Module):
                                                batch_first=True)
         self.decoder = nn.TransformerDecoder(dec_layer, cfg.dec_layers,
                                              norm=nn.LayerNorm(cfg.d_model))
-        self.spec_decoder = SpecDecoder(cfg)
+        self.spec_decoder: nn.Module = BasisDecoder(cfg) if cfg.dec_basis else SpecDecoder(cfg)
         self.locality = LocalityBias(cfg.n_heads) if cfg.query_locality else None
         self.to(memory_format=torch.channels_last)  # conv weights; CPU convs are 2-4x faster
 
@@ -341,7 +405,7 @@ class FSRIR(nn.Module):
         """Parameters that are no-ops at initialisation (zero-initialised additive heads): a
         checkpoint that lacks them can warm-start this model unchanged."""
         added = set()
-        if self.spec_decoder.early is not None:
+        if getattr(self.spec_decoder, "early", None) is not None:
             added |= {"spec_decoder.early.weight", "spec_decoder.early.bias"}
         if self.locality is not None:
             added.add("locality.weight")
@@ -419,14 +483,11 @@ class FSRIR(nn.Module):
         "visual": (V, feat)}. They depend on nothing but their own sample (GroupNorm, or
         BatchNorm in eval mode), so a caller may cache them while a context grows."""
         cfg = self.config
-        out = {"echo": self.echo_enc(ctx_echo.contiguous(memory_format=torch.channels_last))}
+        out = {"echo": self.echo_enc(echo_input(cfg, ctx_echo))}
         if self.visual_enc is not None:
             if ctx_rgbd is None:
                 raise ValueError("this renderer uses visual tokens: pass ctx_rgbd")
-            size = cfg.image_size
-            if ctx_rgbd.shape[-2:] != (size, size):
-                ctx_rgbd = F.interpolate(ctx_rgbd, size=(size, size), mode="area")
-            out["visual"] = self.visual_enc(ctx_rgbd.contiguous(memory_format=torch.channels_last))
+            out["visual"] = self.visual_enc(visual_input(cfg, ctx_rgbd))
         return out
 
     def encode_context(self, ctx_rgbd: torch.Tensor | None, ctx_echo: torch.Tensor | None,
@@ -547,6 +608,23 @@ class FSRIR(nn.Module):
     def check_compatible(self, spec_profile: str) -> None:
         """Raise unless this renderer reads and predicts spectrogram profile ``spec_profile``."""
         check_profile(self.config, spec_profile)
+
+
+def echo_input(cfg: FSRIRConfig, echo_log: torch.Tensor) -> torch.Tensor:
+    """What the echo encoder reads: (N, 2, F, T) log magnitudes, average-pooled by
+    ``echo_pool`` (the last row and column may average fewer cells)."""
+    if cfg.echo_pool > 1:
+        echo_log = F.avg_pool2d(echo_log, cfg.echo_pool, ceil_mode=True)
+    return echo_log.contiguous(memory_format=torch.channels_last)
+
+
+def visual_input(cfg: FSRIRConfig, rgbd: torch.Tensor) -> torch.Tensor:
+    """What the visual encoder reads: (N, 4, H, W) views from :func:`prepare_images`,
+    area-resized to ``image_size // visual_pool``."""
+    size = cfg.image_size // cfg.visual_pool
+    if rgbd.shape[-2:] != (size, size):
+        rgbd = F.interpolate(rgbd, size=(size, size), mode="area")
+    return rgbd.contiguous(memory_format=torch.channels_last)
 
 
 def check_context(context: Context, spec_profile: str, views: bool = True) -> None:

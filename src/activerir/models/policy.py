@@ -248,7 +248,7 @@ class FrozenFeatures(nn.Module):
 
     def views(self, rgb: np.ndarray, depth: np.ndarray) -> torch.Tensor:
         """(N, dim) features of N views: rgb (N, H, W, 3) uint8, depth (N, H, W, 1) metres."""
-        from activerir.models.fsrir import prepare_images
+        from activerir.models.fsrir import prepare_images, visual_input
 
         cfg = self.fsrir_config
         frames = [np.concatenate([r.reshape(-1).view(np.uint8),
@@ -261,6 +261,8 @@ class FrozenFeatures(nn.Module):
             r = np.stack([f[:n].reshape(shape) for f in fs])
             d = np.stack([f[n:].view(np.float32).reshape(shape[:2]) for f in fs])
             x = prepare_images(r, d, cfg.image_size, cfg.max_depth)  # (M, 4, S, S)
+            if cfg.visual_pool > 1:  # a lite renderer's encoder reads smaller views
+                x = visual_input(cfg, x)
             return self.visual(x)
 
         return self._cached("visual", frames, encode)
@@ -268,8 +270,15 @@ class FrozenFeatures(nn.Module):
     def echoes(self, echo: np.ndarray) -> torch.Tensor:
         """(N, dim) features of N echo log magnitudes (N, 2, F, T)."""
         frames = [np.ascontiguousarray(e, np.float32) for e in echo]
-        return self._cached("echo", frames,
-                            lambda fs: self.echo(torch.as_tensor(np.stack(fs))))
+        from activerir.models.fsrir import echo_input
+
+        cfg = self.fsrir_config
+
+        def encode(fs: list[np.ndarray]) -> torch.Tensor:
+            x = torch.as_tensor(np.stack(fs))
+            return self.echo(echo_input(cfg, x) if cfg.echo_pool > 1 else x)
+
+        return self._cached("echo", frames, encode)
 
 
 def policy_config_from_dict(d: dict) -> PolicyConfig:
