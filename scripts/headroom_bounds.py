@@ -31,6 +31,7 @@ from scipy.ndimage import uniform_filter
 from scipy.spatial import cKDTree
 
 from activerir.acoustics.spectrogram import stft_mag
+from activerir.data.build import load_split
 from activerir.data.contexts import (
     context_from_indices,
     echo_mags,
@@ -39,7 +40,6 @@ from activerir.data.contexts import (
     random_context_indices,
     single_render_targets,
 )
-from activerir.data.build import load_split
 from activerir.evaluation.renderer_eval import model_factory
 from activerir.io import write_json_atomic, write_text_atomic
 

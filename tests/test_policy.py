@@ -356,3 +356,21 @@ def test_agent_labels_name_policies_by_run_or_file() -> None:
     assert agent_label("runs/exp3/last.pt") == "policy-exp3"
     assert agent_label("assets/weights/policy-cpu.pt") == "policy-cpu"
     assert agent_label("my_agent.pt") == "policy-my_agent"
+
+
+def test_frozen_features_read_a_lite_renderers_pooled_inputs():
+    from activerir.models.fsrir import FSRIR, FSRIRConfig, echo_input
+
+    lite = FSRIR(FSRIRConfig.preset_config("cpu-lite")).eval()
+    policy = ActiveRIRPolicy(PolicyConfig.preset_config("tiny-fast"))
+    with pytest.raises(ValueError, match="frozen_preset to 'cpu-lite'"):
+        policy.load_frozen_encoders(lite)  # trained on pooled echoes, fed full ones: refused
+    policy = ActiveRIRPolicy(PolicyConfig.preset_config("tiny-fast", frozen_preset="cpu-lite"))
+    policy.load_frozen_encoders(lite)
+    echo = np.random.default_rng(0).normal(-6, 1, (3, *lite.config.spec_shape)).astype(np.float32)
+    with torch.no_grad():
+        want = lite.echo_enc(echo_input(lite.config, torch.as_tensor(echo)))
+        unpooled = lite.echo_enc(torch.as_tensor(echo))
+    got = policy.frozen.echoes(echo)
+    assert torch.allclose(got, want, atol=1e-5)
+    assert not torch.allclose(got, unpooled, atol=1e-3)

@@ -186,8 +186,7 @@ def test_lite_config_checks_its_pooling():
 
 
 def test_distilled_student_imitates_its_teacher(run, tiny_root, tmp_path, tiny_data):
-    from activerir.data.contexts import (context_from_indices, eval_queries,
-                                         random_context_indices)
+    from activerir.data.contexts import context_from_indices, eval_queries, random_context_indices
     from activerir.models.fsrir import FSRIR, FSRIRConfig
     from activerir.training.distill import DistillRendererArgs, distill_renderer
 

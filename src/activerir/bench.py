@@ -28,6 +28,8 @@ class BenchArgs:
     policy_defer: bool = False  # policy: acoustic rewards batched at the rollout's end
     policy_queries: int = 60  # policy: K, fixed queries of the acoustic reward
     policy_threads: int = 2  # policy: torch threads (the target is for 2 cores)
+    policy_reward: str = "default"  # policy: reward renderer (default: committed FS-RIR, or a .pt)
+    renderer_preset: str = "cpu"  # renderer: FS-RIR preset timed (cpu, cpu-lite, paper, tiny)
 
 
 def machine() -> dict[str, object]:
@@ -141,14 +143,14 @@ def cmd_bench(a: BenchArgs) -> int:
     elif a.target == "renderer":
         from activerir.models.bench import bench_renderer
 
-        result = bench_renderer()
+        result = bench_renderer(a.renderer_preset)
         result["machine"] = machine()
     elif a.target == "policy":
         from activerir.training.bench import bench_policy
 
         result = bench_policy(preset=a.policy_preset, steps=a.policy_steps, seed=a.seed,
                               defer_rewards=a.policy_defer, reward_queries=a.policy_queries,
-                              threads=a.policy_threads)
+                              threads=a.policy_threads, reward_weights=a.policy_reward)
         result["machine"] = machine()
     else:
         raise SystemExit(f"unknown bench target {a.target!r}; expected sim, env, renderer or "

@@ -12,7 +12,10 @@ spectrogram read as log magnitude.
 
 Two presets of one config: ``paper`` (ResNet-18 encoders, d_model 1024, 6 + 6 layers, the
 paper's 256 x 259 spectrograms, 128 x 128 images) and ``cpu`` (default; small enough to be the
-inner loop of the RL reward and to train on 2 cores). ``tiny`` is for tests.
+inner loop of the RL reward and to train on 2 cores). ``tiny`` is for tests. ``cpu-lite``
+(beyond the paper) is the cpu renderer at a fraction of its prediction cost: a basis decoder
+(:class:`BasisDecoder`) in place of the convolutions, and encoders that read pooled echoes and
+views; it is distilled from a trained cpu renderer (:mod:`activerir.training.distill`).
 """
 
 from __future__ import annotations

@@ -227,6 +227,12 @@ class FrozenFeatures(nn.Module):
             raise ValueError(f"the frozen features need FS-RIR preset {mine.preset!r}'s "
                              f"encoders; this renderer is preset {cfg.preset!r} with encoders "
                              f"{cfg.enc_widths} (visual input: {cfg.use_visual})")
+        if (cfg.echo_pool, cfg.visual_pool) != (mine.echo_pool, mine.visual_pool):
+            raise ValueError(f"the frozen features of preset {mine.preset!r} read echoes pooled "
+                             f"x{mine.echo_pool} and views x{mine.visual_pool}; this renderer "
+                             f"(preset {cfg.preset!r}) was trained on x{cfg.echo_pool} and "
+                             f"x{cfg.visual_pool}: set the policy's frozen_preset to "
+                             f"{cfg.preset!r}")
         self.visual.load_state_dict(fsrir.visual_enc.state_dict())
         self.echo.load_state_dict(fsrir.echo_enc.state_dict())
         self.clear_cache()

@@ -18,6 +18,7 @@ A 512 x 512 matmul measured in the same run is the reference (``..._vs_matmul512
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import sys
 import time
@@ -90,17 +91,19 @@ def _rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer, seed: int
 
 
 def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, threads: int = 2,
-                 seed: int = 0, defer_rewards: bool = False, reward_queries: int = 60
-                 ) -> dict[str, object]:
+                 seed: int = 0, defer_rewards: bool = False, reward_queries: int = 60,
+                 reward_weights: str = "default") -> dict[str, object]:
     """Speeds of policy training (see the module docstring); ``steps`` 0: one episode;
     ``defer_rewards``: the acoustic rewards batched at the rollout's end, as train-policy's
-    ``--defer-rewards``; ``reward_queries``: K of the acoustic reward."""
+    ``--defer-rewards``; ``reward_queries``: K of the acoustic reward; ``reward_weights``:
+    the reward renderer (``default``: the committed FS-RIR; a frozen-features policy then
+    reads that renderer's encoders, of its preset)."""
     from activerir.env.bench import bench_data
     from activerir.env.config import EnvConfig
     from activerir.env.environment import observation_space
     from activerir.env.tables import build_env_tables
     from activerir.env.vector import ActiveAcousticSamplingVectorEnv
-    from activerir.models.pretrained import default_weights
+    from activerir.models.pretrained import resolve_weights
 
     old = torch.get_num_threads()
     torch.set_num_threads(threads)
@@ -112,7 +115,18 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
         steps = steps or cfg.time_budget + 1
         tables = build_env_tables(scenes, cfg)
         torch.manual_seed(seed)
-        policy = ActiveRIRPolicy(PolicyConfig.preset_config(preset))
+        weights = resolve_weights(reward_weights)
+        if weights is None and reward_weights != "default":
+            raise FileNotFoundError(f"reward renderer {reward_weights!r}: no such checkpoint")
+        reward = None
+        if weights is not None:
+            from activerir.models.acoustic import FSRIRModel
+
+            reward = FSRIRModel.load(weights, spec_profile=scenes[0].spec_profile)
+        pcfg = PolicyConfig.preset_config(preset)
+        if pcfg.features == "frozen" and reward is not None:
+            pcfg = dataclasses.replace(pcfg, frozen_preset=reward.model.config.preset)
+        policy = ActiveRIRPolicy(pcfg)
         ppo = PPOConfig(rollout_steps=steps)
         opt = torch.optim.Adam(policy.trainable_parameters(), lr=ppo.lr, eps=ppo.eps)
         out: dict[str, object] = {"data": data, "preset": preset, "num_envs": num_envs,
@@ -123,11 +137,10 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
                                                        policy.trainable_parameters()),
                                   "load_avg_1min_start": os.getloadavg()[0]}
         models: dict[str, object] = {"nearest": None}
-        weights = default_weights()
-        if weights is not None:
-            from activerir.models.acoustic import FSRIRModel
-
-            models["fsrir"] = FSRIRModel.load(weights, spec_profile=scenes[0].spec_profile)
+        if reward is not None:
+            models["fsrir"] = reward
+            out["reward_weights"] = str(weights)
+            out["reward_preset"] = reward.model.config.preset
         if policy.frozen is not None:
             if "fsrir" not in models:
                 raise ValueError(f"policy preset {preset!r} reads the committed FS-RIR's "

@@ -24,7 +24,6 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 from tqdm import tqdm
 
@@ -190,7 +189,8 @@ def distill_renderer(a: DistillRendererArgs) -> dict[str, object]:
               "val_stft_l1_student": validate(student, val, 20), "args": asdict(a)}
     out = Path(a.out)
     save_checkpoint(out / "distilled.pt", student, None, 0,
-                    {"distilled_from": result["teacher"], "teacher_digest": result["teacher_digest"],
+                    {"distilled_from": result["teacher"],
+                     "teacher_digest": result["teacher_digest"],
                      "distill": {k: v for k, v in result.items() if k != "args"},
                      "args": asdict(a), "train_minutes": round(minutes, 2)})
     write_json_atomic(out / "distill.json", result)

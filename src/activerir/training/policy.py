@@ -278,9 +278,12 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     # flush_acoustic); the final-error term needs them at once
     env.core.defer_acoustic = a.defer_rewards and teacher is None and cfg_env.reward.final == 0
 
+    source = _frozen_source(model, a.model) if policy_cfg.features == "frozen" else None
+    if source is not None:  # the frozen encoders read their inputs as the renderer's preset
+        policy_cfg = replace(policy_cfg, frozen_preset=source.config.preset)
     policy = ActiveRIRPolicy(policy_cfg)
-    if policy.frozen is not None:
-        policy.load_frozen_encoders(_frozen_source(model, a.model))
+    if source is not None:
+        policy.load_frozen_encoders(source)
     warm_totals = _load_weights(policy, a.init_from) if a.init_from else {}
     policy.train()
     opt = torch.optim.Adam(policy.trainable_parameters(), lr=ppo.lr, eps=ppo.eps)
