@@ -335,11 +335,15 @@ class BasisDecoder(nn.Module):
         if y.shape[0] < r:
             raise ValueError(f"{y.shape[0]} example outputs for a basis of {r}: give at least R")
         mu = y.mean(0)
-        _, s, v = torch.linalg.svd(y - mu, full_matrices=False)
+        # randomized SVD (Halko et al. 2011): a full one of tens of thousands of examples
+        # by 16,640 bins takes minutes and gigabytes; the top R are all that is needed
+        q = min(r + 16, *y.shape)
+        _, s, v = torch.svd_lowrank(y - mu, q=q, niter=4)  # v: (n, q)
+        v = v[:, :r].T  # (R, n)
         scale = (s[:r] / np.sqrt(max(y.shape[0] - 1, 1))).clamp_min(1e-6)  # (R,)
         self.mean.copy_(mu)
-        self.basis.copy_(v[:r] * scale[:, None])
-        return (y - mu) @ v[:r].T / scale
+        self.basis.copy_(v * scale[:, None])
+        return (y - mu) @ v.T / scale
 
 
 class LocalityBias(nn.Module):
