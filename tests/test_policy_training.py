@@ -494,10 +494,16 @@ def test_published_fast_policy_refers_to_the_committed_renderers_encoders(tmp_pa
     digest that no longer matches the committed renderer is refused by name."""
     from activerir.models.acoustic import FSRIRModel
     from activerir.models.policy import save_policy, slim_state
-    from activerir.models.pretrained import default_weights
+    from activerir.models.pretrained import CPU_WEIGHTS, DEFAULT_WEIGHTS
 
+    # the committed lite renderer's encoders: named by its file
+    lite = ActiveRIRPolicy(PolicyConfig.preset_config("fast", frozen_preset="cpu-lite"))
+    lite.load_frozen_encoders(FSRIRModel.load(DEFAULT_WEIGHTS).model)
+    _, lite_refs = slim_state(lite)
+    assert lite_refs["frozen_from"] == DEFAULT_WEIGHTS.name
+    # the cpu renderer's (every policy published before the lite one): "default", as then
     policy = ActiveRIRPolicy(PolicyConfig.preset_config("fast"))
-    policy.load_frozen_encoders(FSRIRModel.load(default_weights()).model)
+    policy.load_frozen_encoders(FSRIRModel.load(CPU_WEIGHTS).model)
     state, refs = slim_state(policy)
     assert refs["frozen_from"] == "default" and not any(k.startswith("frozen.") for k in state)
     save_policy(tmp_path / "slim.pt", policy, dict(refs), state_dict=state)

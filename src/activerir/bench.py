@@ -29,7 +29,7 @@ class BenchArgs:
     policy_queries: int = 60  # policy: K, fixed queries of the acoustic reward
     policy_threads: int = 2  # policy: torch threads (the target is for 2 cores)
     policy_reward: str = "default"  # policy: reward renderer (default: committed FS-RIR, or a .pt)
-    renderer_preset: str = "cpu"  # renderer: FS-RIR preset timed (cpu, cpu-lite, paper, tiny)
+    renderer_preset: str = "default"  # renderer: FS-RIR preset timed (default: the committed's)
 
 
 def machine() -> dict[str, object]:
@@ -132,6 +132,15 @@ def dataset_build_stats(root: str, profile: str = "cpu") -> dict[str, object]:
             "dataset_files": files, "dataset_bytes": size}
 
 
+def committed_preset() -> str:
+    """The FS-RIR preset of the committed renderer (cpu if this checkout has none)."""
+    from activerir.models.checkpoint import read_checkpoint
+    from activerir.models.pretrained import default_weights
+
+    weights = default_weights()
+    return "cpu" if weights is None else str(read_checkpoint(weights)["config"]["preset"])
+
+
 def cmd_bench(a: BenchArgs) -> int:
     if a.target == "sim":
         result = bench_sim(a)
@@ -143,7 +152,8 @@ def cmd_bench(a: BenchArgs) -> int:
     elif a.target == "renderer":
         from activerir.models.bench import bench_renderer
 
-        result = bench_renderer(a.renderer_preset)
+        result = bench_renderer(committed_preset() if a.renderer_preset == "default"
+                                else a.renderer_preset)
         result["machine"] = machine()
     elif a.target == "policy":
         from activerir.training.bench import bench_policy

@@ -264,4 +264,6 @@ def model_factory(spec: str, data_profile_spec: str, naf_preset: str = "cpu",
     from activerir.models.acoustic import FSRIRModel
 
     fs = FSRIRModel.load(path, spec_profile=data_profile_spec)  # as eval-agents and the reward
-    return f"FS-RIR ({path.parent.name or path.stem})", lambda d, c: fs
+    # a run's best.pt / last.pt by its run folder, a published file by its own name
+    name = path.parent.name if path.stem in ("best", "last") and path.parent.name else path.stem
+    return f"FS-RIR ({name})", lambda d, c: fs

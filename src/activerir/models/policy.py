@@ -585,28 +585,31 @@ def frozen_digest(policy: ActiveRIRPolicy) -> str:
 
 
 def slim_state(policy: ActiveRIRPolicy) -> tuple[dict[str, torch.Tensor], dict[str, str]]:
-    """The policy's weights without a frozen-features policy's encoders (a copy of the
+    """The policy's weights without a frozen-features policy's encoders (a copy of a
     committed renderer's, most of its bytes), and how :func:`load_policy` finds them again:
-    ``{"frozen_from": "default", "frozen_digest": ...}``. Other policies, and frozen encoders
-    that are not the committed renderer's: all weights, {}."""
+    ``{"frozen_from": NAME, "frozen_digest": ...}`` (NAME a key of
+    :data:`~activerir.models.pretrained.FROZEN_SOURCES`). Other policies, and frozen encoders
+    that are no committed renderer's: all weights, {}."""
     sd = policy.state_dict()
     if policy.frozen is None:
         return sd, {}
     from activerir.models.acoustic import FSRIRModel
-    from activerir.models.pretrained import default_weights
+    from activerir.models.pretrained import FROZEN_SOURCES, frozen_source
 
-    weights, digest = default_weights(), frozen_digest(policy)
-    if weights is None:
-        return sd, {}
-    probe = ActiveRIRPolicy(policy.config)
-    try:
-        probe.load_frozen_encoders(FSRIRModel.load(weights).model)
-    except ValueError:  # another encoder architecture than the committed renderer's
-        return sd, {}
-    if frozen_digest(probe) != digest:  # encoders of another renderer: kept in the file
-        return sd, {}
-    return ({k: v for k, v in sd.items() if not k.startswith(FROZEN_PREFIX)},
-            {"frozen_from": "default", "frozen_digest": digest})
+    digest = frozen_digest(policy)
+    for name in FROZEN_SOURCES:
+        weights = frozen_source(name)
+        if weights is None:
+            continue
+        probe = ActiveRIRPolicy(policy.config)
+        try:
+            probe.load_frozen_encoders(FSRIRModel.load(weights).model)
+        except ValueError:  # another encoder architecture than this committed renderer's
+            continue
+        if frozen_digest(probe) == digest:
+            return ({k: v for k, v in sd.items() if not k.startswith(FROZEN_PREFIX)},
+                    {"frozen_from": name, "frozen_digest": digest})
+    return sd, {}  # encoders of no committed renderer: kept in the file
 
 
 def load_policy(path: str | Path) -> tuple[ActiveRIRPolicy, dict[str, Any]]:
@@ -623,12 +626,12 @@ def load_policy(path: str | Path) -> tuple[ActiveRIRPolicy, dict[str, Any]]:
         policy.load_state_dict(raw["state_dict"])
         return policy.eval(), raw
     from activerir.models.acoustic import FSRIRModel
-    from activerir.models.pretrained import resolve_weights
+    from activerir.models.pretrained import frozen_source
 
-    weights = resolve_weights(slim)
+    weights = frozen_source(slim)
     if weights is None:
-        raise ValueError(f"{path}: its frozen encoders are the committed FS-RIR's, and this "
-                         "checkout has none")
+        raise ValueError(f"{path}: its frozen encoders are the committed FS-RIR {slim!r}'s, "
+                         "and this checkout does not have it")
     policy.load_frozen_encoders(FSRIRModel.load(weights).model)
     missing, unexpected = policy.load_state_dict(raw["state_dict"], strict=False)
     if unexpected or any(not k.startswith(FROZEN_PREFIX) for k in missing):

@@ -5,8 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets" / "weights"
-#: the cpu-preset FS-RIR trained on the default dataset, with its card beside it
-DEFAULT_WEIGHTS = ASSETS / "fsrir-cpu.pt"
+#: the committed renderer: the reward's and every evaluation's FS-RIR (preset cpu-lite,
+#: distilled from CPU_WEIGHTS and fine-tuned; session 11), with its card beside it
+DEFAULT_WEIGHTS = ASSETS / "fsrir-cpu-lite.pt"
+#: the cpu-preset FS-RIR trained on the default dataset: the lite renderer's teacher, and the
+#: renderer whose encoders the policies published before session 11 read (their files say
+#: ``frozen_from: "default"``, which meant this file then)
+CPU_WEIGHTS = ASSETS / "fsrir-cpu.pt"
 #: the cpu-preset ActiveRIR policy trained against it (``activerir publish-policy``)
 DEFAULT_POLICY = ASSETS / "policy-cpu.pt"
 
@@ -17,8 +22,23 @@ def default_policy() -> Path | None:
 
 
 def default_weights() -> Path | None:
-    """The committed cpu-preset FS-RIR, or None if this checkout has none."""
+    """The committed FS-RIR (the reward's and evaluations' renderer), or None if this
+    checkout has none."""
     return DEFAULT_WEIGHTS if DEFAULT_WEIGHTS.exists() else None
+
+
+#: committed renderers a published frozen-features policy may take its encoders from, by the
+#: name its file records (``frozen_from``)
+FROZEN_SOURCES = {"default": CPU_WEIGHTS, DEFAULT_WEIGHTS.name: DEFAULT_WEIGHTS}
+
+
+def frozen_source(name: str) -> Path | None:
+    """The committed renderer a published policy's ``frozen_from`` names (None if this
+    checkout lacks it); ValueError for a name that is none of them."""
+    if name not in FROZEN_SOURCES:
+        raise ValueError(f"frozen_from {name!r}: expected one of {', '.join(FROZEN_SOURCES)}")
+    path = FROZEN_SOURCES[name]
+    return path if path.exists() else None
 
 
 def resolve_weights(spec: str) -> Path | None:

@@ -114,7 +114,6 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
         cfg = EnvConfig(reward=RewardConfig(num_queries=reward_queries))
         steps = steps or cfg.time_budget + 1
         tables = build_env_tables(scenes, cfg)
-        torch.manual_seed(seed)
         weights = resolve_weights(reward_weights)
         if weights is None and reward_weights != "default":
             raise FileNotFoundError(f"reward renderer {reward_weights!r}: no such checkpoint")
@@ -123,6 +122,7 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
             from activerir.models.acoustic import FSRIRModel
 
             reward = FSRIRModel.load(weights, spec_profile=scenes[0].spec_profile)
+        torch.manual_seed(seed)  # after the renderer's construction: the policy's init as before
         pcfg = PolicyConfig.preset_config(preset)
         if pcfg.features == "frozen" and reward is not None:
             pcfg = dataclasses.replace(pcfg, frozen_preset=reward.model.config.preset)

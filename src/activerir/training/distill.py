@@ -39,7 +39,7 @@ from activerir.training.sampler import ContextSampler
 class DistillRendererArgs:
     """activerir distill-renderer"""
 
-    teacher: str = "default"  # FS-RIR checkpoint to imitate (default: the committed weights)
+    teacher: str = "cpu"  # FS-RIR checkpoint to imitate (cpu: the committed fsrir-cpu.pt)
     preset: str = "cpu-lite"  # the student's FS-RIR preset
     data_profile: str = "cpu"  # dataset profile
     root: str = "data"  # dataset root
@@ -154,12 +154,12 @@ def fit_encoders(student: FSRIR, teacher: FSRIR, sampler: ContextSampler, steps:
 
 
 def distill_renderer(a: DistillRendererArgs) -> dict[str, object]:
-    from activerir.models.pretrained import resolve_weights
+    from activerir.models.pretrained import CPU_WEIGHTS, resolve_weights
 
     if a.threads:
         torch.set_num_threads(a.threads)
     torch.manual_seed(a.seed)
-    path = resolve_weights(a.teacher)
+    path = CPU_WEIGHTS if a.teacher == "cpu" else resolve_weights(a.teacher)
     if path is None or not Path(path).exists():
         raise FileNotFoundError(f"--teacher {a.teacher!r}: no such FS-RIR checkpoint")
     teacher = load_checkpoint(path).model.eval()
