@@ -72,12 +72,12 @@ def test_frozen_features_are_the_renderers_and_stay_frozen(tiny_root, tmp_path) 
     rng = np.random.default_rng(0)
     rgb = rng.integers(0, 256, (3, 32, 32, 3), dtype=np.uint8)
     depth = rng.random((3, 32, 32, 1)).astype(np.float32) * 3
-    from activerir.models.fsrir import prepare_images
+    from activerir.models.fsrir import prepare_images, visual_input
 
     with torch.no_grad():
-        fc = policy.frozen.fsrir_config
-        direct = policy.frozen.visual(prepare_images(rgb, depth[..., 0], fc.image_size,
-                                                     fc.max_depth))
+        fc = policy.frozen.fsrir_config  # the committed renderer's: its views pooled as it reads them
+        direct = policy.frozen.visual(visual_input(fc, prepare_images(
+            rgb, depth[..., 0], fc.image_size, fc.max_depth)))
     assert torch.allclose(policy.frozen.views(rgb, depth), direct, atol=1e-6)
     assert torch.allclose(policy.frozen.views(rgb[::-1], depth[::-1]), direct.flip(0),
                           atol=1e-6)  # from the cache, in the caller's order

@@ -629,7 +629,9 @@ def visual_input(cfg: FSRIRConfig, rgbd: torch.Tensor) -> torch.Tensor:
     """What the visual encoder reads: (N, 4, H, W) views from :func:`prepare_images`,
     area-resized to ``image_size // visual_pool``."""
     size = cfg.image_size // cfg.visual_pool
-    if rgbd.shape[-2:] != (size, size):
+    if rgbd.shape[-2:] == (cfg.image_size, cfg.image_size) and cfg.visual_pool > 1:
+        rgbd = F.avg_pool2d(rgbd, cfg.visual_pool)  # the area resize, at a third of its cost
+    elif rgbd.shape[-2:] != (size, size):
         rgbd = F.interpolate(rgbd, size=(size, size), mode="area")
     return rgbd.contiguous(memory_format=torch.channels_last)
 
