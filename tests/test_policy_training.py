@@ -75,7 +75,7 @@ def test_frozen_features_are_the_renderers_and_stay_frozen(tiny_root, tmp_path) 
     from activerir.models.fsrir import prepare_images, visual_input
 
     with torch.no_grad():
-        fc = policy.frozen.fsrir_config  # the committed renderer's: its views pooled as it reads them
+        fc = policy.frozen.fsrir_config  # the committed renderer's (it pools views as it reads)
         direct = policy.frozen.visual(visual_input(fc, prepare_images(
             rgb, depth[..., 0], fc.image_size, fc.max_depth)))
     assert torch.allclose(policy.frozen.views(rgb, depth), direct, atol=1e-6)
