@@ -462,7 +462,12 @@ def test_deferred_batched_rewards_equal_immediate_ones(tiny_root) -> None:
                                                       gen)
                 got.append(buf.rewards.clone())
             rewards.append(torch.cat(got))
-        assert torch.allclose(rewards[0], rewards[1], atol=1e-3, rtol=1e-4), \
+        # Batched and one-at-a-time renderer calls sum float32 terms in another order; on some
+        # CPUs their errors differ by ~1e-8 (1e-6 of an error near 1e-2), which lA = 2e5 turns
+        # into ~2e-3 of reward. The tolerance is 1e-7 in error units; a reward computed on the
+        # wrong context is off by the reward's own size (units to thousands).
+        atol = cfg.reward.acoustic * cfg.reward.error_gain * 1e-7
+        assert torch.allclose(rewards[0], rewards[1], atol=atol, rtol=1e-4), \
             (rewards[0] - rewards[1]).abs().max()
         assert float(rewards[0].abs().sum()) > 0
 
