@@ -145,6 +145,10 @@ class EpisodeBatch:
         self._pending: list[tuple[int, int, int, np.ndarray, int | None]] = []
         self._chain: dict[tuple[int, int], np.ndarray] = {}
         self._eval_targets: dict[int, np.ndarray] = {}  # per scene index, for eval_error
+        # a renderer that keeps per-view work across calls (FSRIRModel.view_errors) serves the
+        # per-step reward from view ids; any other model gets a Context per call
+        self._view_errors = (self.model.view_errors(self._context_of_global_views)
+                             if hasattr(self.model, "view_errors") else None)
 
     @property
     def node(self) -> np.ndarray:
@@ -339,9 +343,14 @@ class EpisodeBatch:
 
     def context_errors(self, row: int) -> np.ndarray:
         """(K,) errors of the model on the fixed queries given episode ``row``'s context."""
-        st = self.tables.scenes[self.scene[row]]
+        sc = int(self.scene[row])
+        st = self.tables.scenes[sc]
         assert self.model is not None, "context_errors needs the reward's acoustic model"
-        pred = self.model.predict(self.context_of(row), Queries(st.query_src, st.query_rcv))
+        queries = Queries(st.query_src, st.query_rcv)
+        if self._view_errors is not None:
+            return self._view_errors.errors(self.context[row, : self.taken[row]], sc, queries,
+                                            st.query_mag)
+        pred = self.model.predict(self.context_of(row), queries)
         return query_errors(np.asarray(pred, np.float32), st.query_mag)
 
     def eval_error(self, row: int, model: AcousticModel, samples: int | None = None) -> float:
@@ -375,6 +384,27 @@ class EpisodeBatch:
         poses = np.column_stack([scene.nodes[n], heading_theta(k)])
         return Context(poses=poses, echo_mag=echo_magnitude(self.tables.echo_logmag[views]),
                        rgb=scene.rgb[n, k], depth=scene.depth[n, k].astype(np.float32))
+
+    def warm_reward_views(self, chunk: int = 256) -> int:
+        """Compute the reward renderer's per-view work (features, and what each view saw of
+        its scene's reward queries) for every view of every scene now, ``chunk`` views at a
+        time, rather than at each view's first sample; the number of views (0 for a reward
+        model without per-view work)."""
+        if self._view_errors is None:
+            return 0
+        tab = self.tables
+        for sc, st in enumerate(tab.scenes):
+            views = np.arange(4 * tab.node_offset[sc], 4 * tab.node_offset[sc + 1])
+            self._view_errors.warm(views, sc, Queries(st.query_src, st.query_rcv),
+                                   st.query_mag, chunk)
+        return int(4 * tab.node_offset[-1])
+
+    def _context_of_global_views(self, views: np.ndarray) -> Context:
+        """The context of global view ids ``views`` of one scene, any order (true poses)."""
+        scene = self.tables.node_scene[views // 4]
+        if (scene != scene[0]).any():
+            raise ValueError(f"views {views.tolist()} are of more than one scene")
+        return self._context_of_views(int(scene[0]), views)
 
     def context_of(self, row: int, extra_view: int | None = None) -> Context:
         """Episode ``row``'s context for an acoustic model, in scene coordinates. Its poses are

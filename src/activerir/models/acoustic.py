@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 from collections import OrderedDict
+from collections.abc import Callable, Hashable
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +32,7 @@ from activerir.models.baselines import MeanEchoModel
 from activerir.models.checkpoint import load_checkpoint
 from activerir.models.fsrir import FSRIR, check_context, check_profile, prepare_images
 from activerir.models.naf import NAFConfig, NAFModel, fit_naf
+from activerir.models.sight import combine_sight, sight_parts
 
 Bounds = tuple[float, float, float, float]
 
@@ -201,6 +203,10 @@ class FSRIRModel:
             pred = self._log_predict([context], self._context_features(context), [queries])
             return torch.exp_(pred[0]).numpy()  # (K, 2, F, T) float32
 
+    def view_errors(self, make_context: Callable[[np.ndarray], Context]) -> ViewErrors:
+        """A :class:`ViewErrors` of this renderer over the views ``make_context`` builds."""
+        return ViewErrors(self, make_context)
+
     def errors_many(self, contexts: list[Context], queries: list[Queries],
                     targets: list[np.ndarray], chunk: int = 16) -> list[np.ndarray]:
         """(K,) STFT L1 per query for each context against its target magnitudes (K, 2, F, T)
@@ -226,6 +232,120 @@ class FSRIRModel:
                 err = (pred.exp_() - gt).abs_().flatten(2).mean(-1, dtype=torch.float64)
                 out += list(err.numpy())  # (K,) each
         return out
+
+
+class ViewErrors:
+    """Reward errors of one FS-RIR for contexts named by the view ids of fixed tables.
+
+    An RL environment's samples are views of a fixed table (a node and a heading, with their
+    echo and RGB-D frames), and its reward asks, after every sample, for the errors on the same
+    K queries of the scene. So each view's CNN features and pose, and what it saw of each query
+    set's source-receiver segments (:func:`~activerir.models.sight.sight_parts`), are computed
+    once and kept; a call runs the transformer over the context's tokens, decodes the K queries
+    and scores them against the targets, in torch. The errors equal
+    :func:`~activerir.env.rewards.query_errors` of :meth:`FSRIRModel.predict` up to float
+    rounding.
+
+    Args:
+        model: the renderer.
+        make_context: the :class:`Context` of an array of view ids (called only for views not
+            seen before; view ids must name the same frames for the life of this object).
+    """
+
+    def __init__(self, model: FSRIRModel, make_context: Callable[[np.ndarray], Context]
+                 ) -> None:
+        self.model, self.make_context = model, make_context
+        self._pose: dict[int, torch.Tensor] = {}  # (3,)
+        self._feats: dict[int, dict[str, torch.Tensor]] = {}  # modality -> (feat,)
+        self._scan: dict[int, torch.Tensor] = {}  # (W,) horizon scan
+        self._queries: dict[Hashable, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
+        self._sight: dict[tuple[Hashable, int], tuple[torch.Tensor, ...]] = {}
+
+    def _add_views(self, views: list[int]) -> None:
+        context = self.make_context(np.asarray(views, np.int64))
+        check_context(context, self.model.spec_profile)
+        fsrir = self.model.model
+        feats = self.model._encode(context, slice(None))
+        poses = torch.as_tensor(np.asarray(context.poses), dtype=torch.float32)
+        scans = None
+        if fsrir.config.context_sight:
+            scans = fsrir.view_scans(torch.as_tensor(np.asarray(context.depth, np.float32)))
+        for j, v in enumerate(views):
+            self._pose[v] = poses[j]
+            self._feats[v] = {m: f[j] for m, f in feats.items()}
+            if scans is not None:
+                self._scan[v] = scans[j]
+
+    def _query_set(self, key: Hashable, queries: Queries, target: np.ndarray
+                   ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        got = self._queries.get(key)
+        if got is None:
+            check_inside(queries, self.model.bounds)
+            k = len(queries)
+            spec = self.model.model.config.spec_shape
+            if np.shape(target) != (k, *spec):
+                raise ValueError(f"targets of shape {np.shape(target)} for {k} queries; expected "
+                                 f"{(k, *spec)}")
+            got = (torch.as_tensor(queries.src, dtype=torch.float32)[None],
+                   torch.as_tensor(queries.rcv, dtype=torch.float32)[None],
+                   torch.as_tensor(np.asarray(target, np.float32)))
+            self._queries[key] = got
+        return got
+
+    def _sight_of(self, key: Hashable, views: list[int], q_src: torch.Tensor,
+                  q_rcv: torch.Tensor) -> torch.Tensor:
+        """(1, K, SIGHT_DIM) what the views saw of query set ``key``'s segments."""
+        new = [v for v in dict.fromkeys(views) if (key, v) not in self._sight]
+        if new:
+            cfg = self.model.model.config
+            pose = torch.stack([self._pose[v] for v in new])[None]  # (1, V, 3)
+            scan = torch.stack([self._scan[v] for v in new])[None]  # (1, V, W)
+            seen, free, cross = sight_parts(pose, scan, torch.ones(1, len(new), dtype=torch.bool),
+                                            q_src, q_rcv, points=cfg.sight_points,
+                                            max_depth=cfg.max_depth)
+            for j, v in enumerate(new):
+                self._sight[(key, v)] = (seen[0, ..., j], free[0, ..., j], cross[0, :, j])
+        parts = [self._sight[(key, v)] for v in views]
+        return combine_sight(*(torch.stack([p[i] for p in parts], dim=-1)[None]
+                               for i in range(3)))
+
+    def warm(self, views: np.ndarray, key: Hashable, queries: Queries, target: np.ndarray,
+             chunk: int = 256) -> None:
+        """Do the per-view work of ``views`` for query set ``key`` now, ``chunk`` at a time."""
+        ids = [int(v) for v in dict.fromkeys(np.asarray(views).tolist())]
+        with torch.inference_mode():
+            q_src, q_rcv, _ = self._query_set(key, queries, target)
+            for s in range(0, len(ids), chunk):
+                part = ids[s: s + chunk]
+                new = [v for v in part if v not in self._feats]
+                if new:
+                    self._add_views(new)
+                if self.model.model.config.context_sight:
+                    self._sight_of(key, part, q_src, q_rcv)
+
+    def errors(self, views: np.ndarray, key: Hashable, queries: Queries, target: np.ndarray
+               ) -> np.ndarray:
+        """(K,) float64 STFT L1 per query of the context of ``views`` (in sample order) against
+        ``target`` (K, 2, F, T) linear magnitudes; ``key`` names the query set (the same key
+        must always mean the same queries and targets)."""
+        ids = [int(v) for v in views]
+        if not ids:
+            raise ValueError("empty context: an acoustic model needs at least one sample")
+        fsrir = self.model.model
+        with torch.inference_mode():
+            new = [v for v in dict.fromkeys(ids) if v not in self._feats]
+            if new:
+                self._add_views(new)
+            q_src, q_rcv, gt = self._query_set(key, queries, target)
+            pose = torch.stack([self._pose[v] for v in ids])[None]  # (1, C, 3)
+            mask = torch.ones(1, len(ids), dtype=torch.bool)
+            feats = {m: torch.stack([self._feats[v][m] for v in ids]) for m in self._feats[ids[0]]}
+            memory, pad = fsrir.encode_context(None, None, pose, mask, features=feats)
+            sight = (self._sight_of(key, ids, q_src, q_rcv) if fsrir.config.context_sight
+                     else None)
+            pred = fsrir.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight, pose)
+            err = (pred[0].exp_() - gt).abs_().flatten(1).mean(-1, dtype=torch.float64)
+            return err.numpy()
 
 
 class NAFContextModel:
@@ -288,5 +408,5 @@ def acoustic_model_from_spec(spec: str, spec_profile: str) -> AcousticModel:
     return FSRIRModel.load(path, spec_profile=spec_profile)
 
 
-__all__ = ["FSRIRModel", "NAFContextModel", "MeanEchoModel", "acoustic_model_from_spec",
+__all__ = ["FSRIRModel", "ViewErrors", "NAFContextModel", "MeanEchoModel", "acoustic_model_from_spec",
            "scene_bounds", "check_inside"]

@@ -467,14 +467,21 @@ class FSRIR(nn.Module):
         """(B, K, SIGHT_DIM) :meth:`query_sight` from the context's depth views (B, C, H, W)
         in metres, area-resized to the preset's image size first (as :func:`prepare_images`
         resizes what the visual encoder sees)."""
-        cfg = self.config
         b, c, h, w = ctx_depth.shape
+        scan = self.view_scans(ctx_depth.reshape(b * c, h, w)).view(b, c, -1)  # (B, C, W)
+        return self.query_sight(ctx_pose, scan, ctx_mask, q_src, q_rcv)
+
+    def view_scans(self, depth: torch.Tensor) -> torch.Tensor:
+        """(V, W) horizon scans of depth views (V, H, W) in metres, area-resized to the
+        preset's image size first (as :func:`prepare_images` resizes what the visual encoder
+        sees)."""
+        cfg = self.config
+        v, h, w = depth.shape
         size = cfg.image_size
         if (h, w) != (size, size):
-            ctx_depth = F.interpolate(ctx_depth.reshape(b * c, 1, h, w), size=(size, size),
-                                      mode="area").view(b, c, size, size)
-        scan = horizon_scan(ctx_depth, cfg.max_depth)  # (B, C, W)
-        return self.query_sight(ctx_pose, scan, ctx_mask, q_src, q_rcv)
+            depth = F.interpolate(depth.reshape(v, 1, h, w), size=(size, size),
+                                  mode="area").view(v, size, size)
+        return horizon_scan(depth, cfg.max_depth)
 
     def query_sight(self, ctx_pose: torch.Tensor, ctx_scan: torch.Tensor, ctx_mask: torch.Tensor,
                     q_src: torch.Tensor, q_rcv: torch.Tensor) -> torch.Tensor:

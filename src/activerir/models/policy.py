@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from activerir.env.config import MOTIONS, NUM_ACTIONS
@@ -150,9 +151,19 @@ class PolicyConfig:
         return (*keys, HINT_KEY) if self.guided else keys
 
     @property
+    def pools_map_input(self) -> bool:
+        """True when the network reads the map only through the ``pooled`` encoder's pooling:
+        :meth:`ActiveRIRPolicy.inputs` then pools it once per step (``map_pooled``), so the
+        rollout buffer and the PPO update hold the (4, map_grid, map_grid) floats, not the
+        (S, S, 4) crop. (The ``spread`` schedules read the crop itself.)"""
+        return self.map_encoder == "pooled" and not self.sampling.startswith("spread")
+
+    @property
     def input_keys(self) -> tuple[str, ...]:
         """The keys of :meth:`ActiveRIRPolicy.inputs` (what the network and the buffer hold)."""
         keys = FROZEN_INPUT_KEYS if self.features == "frozen" else OBS_KEYS
+        if self.pools_map_input:
+            keys = tuple("map_pooled" if k == "map" else k for k in keys)
         return (*keys, HINT_KEY) if self.guided else keys
 
     @classmethod
@@ -182,6 +193,7 @@ class PooledMapEncoder(nn.Module):
     def __init__(self, grid: int, widths: tuple[int, int], out_dim: int, norm: str) -> None:
         super().__init__()
         self.pool = nn.AdaptiveAvgPool2d(grid)
+        self.grid = grid
         self.convs = nn.Sequential(
             nn.Conv2d(4, widths[0], 3, stride=2, padding=1, bias=False), norm2d(norm, widths[0]),
             nn.ReLU(inplace=True),
@@ -192,7 +204,9 @@ class PooledMapEncoder(nn.Module):
         self.out_dim = out_dim
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        h = self.convs(self.pool(x))  # (N, w1, grid / 4, grid / 4)
+        if x.shape[-2:] != (self.grid, self.grid):  # else pooled already (pooled_map)
+            x = self.pool(x)
+        h = self.convs(x)  # (N, w1, grid / 4, grid / 4)
         return torch.relu(self.out(h.flatten(1)))  # (N, out_dim)
 
 
@@ -368,7 +382,10 @@ class ActiveRIRPolicy(nn.Module):
                                  "PolicyAgent")
             hint = {HINT_KEY: torch.as_tensor(np.asarray(obs[HINT_KEY], np.float32))}
         if self.frozen is None:
-            return {**{k: torch.as_tensor(np.asarray(obs[k])) for k in OBS_KEYS}, **hint}
+            out = {k: torch.as_tensor(np.asarray(obs[k])) for k in OBS_KEYS}
+            if self.config.pools_map_input:
+                out["map_pooled"] = self.pooled_map(out.pop("map"))
+            return {**out, **hint}
         echo = np.asarray(obs["echo"], np.float32)  # (N, 2, F, T) zeros if none was heard
         heard = np.abs(echo.reshape(len(echo), -1)).max(axis=1) > 0  # (N,)
         e = torch.zeros(len(echo), self.frozen.dim + 1)  # (N, dim + 1): feature, heard flag
@@ -379,7 +396,16 @@ class ActiveRIRPolicy(nn.Module):
                "echo_feat": e}
         for k in ("map", "pose", "time_left", "samples_left"):
             out[k] = torch.as_tensor(np.asarray(obs[k]))
+        if self.config.pools_map_input:
+            out["map_pooled"] = self.pooled_map(out.pop("map"))
         return {**out, **hint}
+
+    def pooled_map(self, crop: torch.Tensor) -> torch.Tensor:
+        """(N, 4, G, G) float32: the ``pooled`` map encoder's pooling of (N, S, S, 4) uint8
+        crops, the same operations as on the crop in :meth:`encode` (the encoder's own pooling
+        of a G x G input is then the identity)."""
+        occ = crop.to(torch.float32).permute(0, 3, 1, 2) / 255.0  # (N, 4, S, S)
+        return F.adaptive_avg_pool2d(occ, self.config.map_grid)
 
     def input_space(self, obs_space: Any) -> dict[str, tuple[tuple, np.dtype]]:
         """Shapes and dtypes of :meth:`inputs` for one environment's ``Dict`` space."""
@@ -391,13 +417,19 @@ class ActiveRIRPolicy(nn.Module):
                 space[k] = ((self.frozen.dim + 1,), np.dtype(np.float32))  # type: ignore[union-attr]
             elif k == HINT_KEY:
                 space[k] = ((len(MOTIONS),), np.dtype(np.float32))
+            elif k == "map_pooled":
+                grid = self.config.map_grid
+                space[k] = ((obs_space["map"].shape[-1], grid, grid), np.dtype(np.float32))
             else:
                 space[k] = (obs_space[k].shape, obs_space[k].dtype)
         return space
 
     def encode(self, obs: dict[str, torch.Tensor]) -> torch.Tensor:
         """(N, fuse_dim) fused features of N inputs (:meth:`inputs`, batched)."""
-        occ = obs["map"].to(torch.float32).permute(0, 3, 1, 2) / 255.0  # (N, 4, S, S)
+        if "map_pooled" in obs:
+            occ = obs["map_pooled"]  # (N, 4, G, G), pooled by inputs()
+        else:
+            occ = obs["map"].to(torch.float32).permute(0, 3, 1, 2) / 255.0  # (N, 4, S, S)
         if self.frozen is not None:
             v = self.view_proj(obs["view_feat"])  # (N, feat)
             ef = obs["echo_feat"]  # (N, dim + 1): frozen echo feature, heard flag

@@ -52,6 +52,20 @@ def segment_sight(ctx_pose: torch.Tensor, ctx_scan: torch.Tensor, ctx_mask: torc
         margin: metres in front of a seen surface that still count as the surface.
         width: metres from the segment within which a seen surface point crosses it.
     """
+    return combine_sight(*sight_parts(ctx_pose, ctx_scan, ctx_mask, q_src, q_rcv, points=points,
+                                      margin=margin, width=width, fov_deg=fov_deg,
+                                      max_depth=max_depth))
+
+
+def sight_parts(ctx_pose: torch.Tensor, ctx_scan: torch.Tensor, ctx_mask: torch.Tensor,
+                q_src: torch.Tensor, q_rcv: torch.Tensor, *, points: int = 16,
+                margin: float = 0.3, width: float = 0.12, fov_deg: float = 90.0,
+                max_depth: float = 10.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """What each view alone saw of each query's segment (arguments as :func:`segment_sight`):
+    ``seen`` and ``free`` (B, K, S, C), whether view c sees segment point s and sees it in front
+    of a surface, and ``crossings`` (B, K, C), its surface points that cross the segment.
+    :func:`combine_sight` of them is :func:`segment_sight`; a view's parts depend on nothing
+    but that view and the query, so a caller may keep them while a context grows."""
     b, c, w = ctx_scan.shape
     half = math.tan(math.radians(fov_deg) / 2.0)
     cos = torch.cos(ctx_pose[..., 2])  # (B, C)
@@ -71,8 +85,7 @@ def segment_sight(ctx_pose: torch.Tensor, ctx_scan: torch.Tensor, ctx_mask: torc
     k, s = p.shape[1], p.shape[2]
     scan = ctx_scan[:, None, None, :, :].expand(b, k, s, c, w)
     surface = torch.gather(scan, -1, col[..., None])[..., 0]  # (B, K, S, C)
-    free = (seen & (z < surface - margin)).any(dim=-1)  # (B, K, S)
-    unseen = ~seen.any(dim=-1)
+    free = seen & (z < surface - margin)  # (B, K, S, C)
 
     # surface points the views saw, and those that cross each segment
     slopes = ((torch.arange(w, dtype=ctx_scan.dtype, device=ctx_scan.device) + 0.5) / w * 2.0
@@ -88,6 +101,13 @@ def segment_sight(ctx_pose: torch.Tensor, ctx_scan: torch.Tensor, ctx_mask: torc
     along = (rel * u).sum(-1) / length2  # (B, K, C*W) position along the segment, 0..1
     off = rel - along[..., None] * u
     near = hit & (along > 0.0) & (along < 1.0) & ((off * off).sum(-1) < width * width)
-    count = near.float().sum(-1)  # (B, K)
-    return torch.stack([free.float().mean(-1), unseen.float().mean(-1), (count > 0).float(),
-                        torch.log1p(count) / 4.0], dim=-1)
+    return seen, free, near.reshape(b, k, c, w).float().sum(-1)  # (B, K, C) crossings per view
+
+
+def combine_sight(seen: torch.Tensor, free: torch.Tensor, crossings: torch.Tensor
+                  ) -> torch.Tensor:
+    """(B, K, 4) :func:`segment_sight` features from the per-view parts of :func:`sight_parts`
+    (views on the last axis)."""
+    count = crossings.sum(-1)  # (B, K)
+    return torch.stack([free.any(dim=-1).float().mean(-1), (~seen.any(dim=-1)).float().mean(-1),
+                        (count > 0).float(), torch.log1p(count) / 4.0], dim=-1)

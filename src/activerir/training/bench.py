@@ -22,13 +22,14 @@ import dataclasses
 import os
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
 from activerir.models.policy import ActiveRIRPolicy, PolicyConfig
-from activerir.training.distributed import DistInfo
+from activerir.training.distributed import DistInfo, barrier
 from activerir.training.ppo import PPOConfig, RolloutBuffer, collect_rollout, ppo_update
 
 
@@ -41,6 +42,26 @@ class TimedModel:
         self.seconds, self.calls = 0.0, 0
         if hasattr(model, "predict_many"):
             self.predict_many = self._predict_many
+        if hasattr(model, "view_errors"):
+            self.view_errors = self._view_errors
+
+    def _view_errors(self, make_context: Any) -> Any:
+        views = self.model.view_errors(make_context)
+        timed = self
+
+        class TimedViews:
+            def warm(self, *args: Any) -> None:
+                views.warm(*args)
+
+            def errors(self, *args: Any) -> np.ndarray:
+                t0 = time.perf_counter()
+                try:
+                    return views.errors(*args)
+                finally:
+                    timed.seconds += time.perf_counter() - t0
+                    timed.calls += 1
+
+        return TimedViews()
 
     def predict(self, context: Any, queries: Any) -> np.ndarray:
         t0 = time.perf_counter()
@@ -92,12 +113,93 @@ def _rollout(env: Any, policy: ActiveRIRPolicy, buf: RolloutBuffer, seed: int
 
 def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, threads: int = 2,
                  seed: int = 0, defer_rewards: bool = False, reward_queries: int = 60,
-                 reward_weights: str = "default") -> dict[str, object]:
+                 reward_weights: str = "default", procs: int = 1) -> dict[str, object]:
     """Speeds of policy training (see the module docstring); ``steps`` 0: one episode;
     ``defer_rewards``: the acoustic rewards batched at the rollout's end, as train-policy's
     ``--defer-rewards``; ``reward_queries``: K of the acoustic reward; ``reward_weights``:
     the reward renderer (``default``: the committed FS-RIR; a frozen-features policy then
-    reads that renderer's encoders, of its preset)."""
+    reads that renderer's encoders, of its preset); ``procs``: DD-PPO processes (as
+    ``torchrun --nproc_per_node procs activerir train-policy``), ``num_envs`` environments
+    and ``threads // procs`` torch threads each, their gradients averaged by gloo."""
+    kwargs = {"preset": preset, "num_envs": num_envs, "steps": steps, "threads": threads,
+              "seed": seed, "defer_rewards": defer_rewards, "reward_queries": reward_queries,
+              "reward_weights": reward_weights}
+    if procs < 1:
+        raise ValueError(f"procs={procs}: expected at least 1 process")
+    if threads < 1:
+        raise ValueError(f"threads={threads}: expected at least 1")
+    if procs == 1:
+        return _bench_rank(DistInfo(), **kwargs)  # type: ignore[arg-type]
+    return _bench_ddp(procs, kwargs)
+
+
+def _bench_ddp(procs: int, kwargs: dict[str, Any]) -> dict[str, object]:
+    """:func:`bench_policy` over ``procs`` spawned DD-PPO processes: every rank's steps over
+    the slowest rank's rollout plus update (the update's all-reduce makes each wait for it)."""
+    import json
+    import tempfile
+
+    import torch.multiprocessing as mp
+
+    from activerir.training.distributed import free_port
+
+    from activerir.env.bench import bench_data
+
+    bench_data(log=lambda m: print(m, file=sys.stderr))  # built here once, not by every rank
+    with tempfile.TemporaryDirectory(prefix="activerir-bench-") as tmp:
+        mp.spawn(_ddp_worker, args=(procs, free_port(), kwargs, tmp), nprocs=procs, join=True)
+        ranks = [json.loads((Path(tmp) / f"rank{r}.json").read_text()) for r in range(procs)]
+    out = dict(ranks[0])
+    steps = sum(r["rollout_steps"] * r["num_envs"] for r in ranks)
+    wall = max(r["rollout_s"] + r["update_ms"] / 1e3 for r in ranks)
+    out |= {"procs": procs, "threads_per_process": ranks[0]["threads"],
+            "threads": kwargs["threads"], "num_envs_total": procs * kwargs["num_envs"],
+            "train_steps_per_s": steps / wall,
+            "per_process_train_steps_per_s": [r["train_steps_per_s"] for r in ranks]}
+    matmul_ms = _matmul512_ms(kwargs["threads"])
+    out["matmul512_ms"] = matmul_ms
+    out["update_ms_vs_matmul512"] = out["update_ms"] / matmul_ms
+    out["train_steps_per_s_x_matmul512_ms"] = out["train_steps_per_s"] * matmul_ms
+    out["load_avg_1min_end"] = os.getloadavg()[0]
+    return out
+
+
+def _ddp_worker(rank: int, procs: int, port: int, kwargs: dict[str, Any], tmp: str) -> None:
+    import json
+
+    import torch.distributed as dist
+
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank,
+                            world_size=procs)
+    try:
+        info = DistInfo(rank=rank, world_size=procs, local_rank=rank, backend="gloo")
+        threads = max(1, kwargs["threads"] // procs)
+        res = _bench_rank(info, **{**kwargs, "threads": threads})
+        (Path(tmp) / f"rank{rank}.json").write_text(json.dumps(res, default=str))
+    finally:
+        dist.destroy_process_group()
+
+
+def _matmul512_ms(threads: int) -> float:
+    """Milliseconds of a 512 x 512 float32 matmul on ``threads`` threads (the reference)."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        a, b = torch.randn(512, 512), torch.randn(512, 512)
+        for _ in range(3):
+            a @ b
+        t0 = time.perf_counter()
+        for _ in range(20):
+            a @ b
+        return (time.perf_counter() - t0) / 20 * 1e3
+    finally:
+        torch.set_num_threads(old)
+
+
+def _bench_rank(info: DistInfo, preset: str, num_envs: int, steps: int, threads: int,
+                seed: int, defer_rewards: bool, reward_queries: int, reward_weights: str
+                ) -> dict[str, object]:
+    """One process's :func:`bench_policy` (``info``: its place in a DD-PPO job)."""
     from activerir.env.bench import bench_data
     from activerir.env.config import EnvConfig
     from activerir.env.environment import observation_space
@@ -157,7 +259,13 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
             env = ActiveAcousticSamplingVectorEnv(num_envs, config=cfg, tables=tables,
                                                   acoustic_model=timed)  # type: ignore[arg-type]
             env.core.defer_acoustic = defer_rewards
-            secs, policy_s = _rollout(env, policy, buf, seed)
+            if timed is not None:  # once per scene table, as train-policy does before it trains
+                t0 = time.perf_counter()
+                env.core.warm_reward_views()
+                out["reward_warm_s"] = time.perf_counter() - t0
+                timed.seconds, timed.calls = 0.0, 0
+            barrier(info)
+            secs, policy_s = _rollout(env, policy, buf, seed + 1000 * info.rank)
             n = steps * num_envs
             out[f"rollout_steps_per_s_{name}"] = n / secs
             if timed is not None:
@@ -166,8 +274,9 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
                             "env_ms_per_step": (secs - policy_s - timed.seconds) / n * 1e3,
                             "renderer_calls_per_step": timed.calls / n,
                             "renderer_ms_per_call": timed.seconds / max(timed.calls, 1) * 1e3}
+        barrier(info)
         t0 = time.perf_counter()
-        ppo_update(policy, opt, buf, torch.zeros(num_envs), ppo, DistInfo())
+        ppo_update(policy, opt, buf, torch.zeros(num_envs), ppo, info)
         update_s = time.perf_counter() - t0
         out["update_ms"] = update_s * 1e3
         profile["update_ms_per_step"] = update_s / (steps * num_envs) * 1e3
@@ -175,15 +284,10 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
         rollout_key = "rollout_steps_per_s_fsrir" if "fsrir" in models else \
             "rollout_steps_per_s_nearest"
         rollout_s = steps * num_envs / float(out[rollout_key])  # type: ignore[arg-type]
+        out["rollout_s"] = rollout_s
         out["train_steps_per_s"] = steps * num_envs / (rollout_s + update_s)
         out["train_reward_model"] = "fsrir" if "fsrir" in models else "nearest"
-        a, b = torch.randn(512, 512), torch.randn(512, 512)
-        for _ in range(3):
-            a @ b
-        t0 = time.perf_counter()
-        for _ in range(20):
-            a @ b
-        matmul_ms = (time.perf_counter() - t0) / 20 * 1e3
+        matmul_ms = _matmul512_ms(threads)
         out["matmul512_ms"] = matmul_ms
         out["update_ms_vs_matmul512"] = out["update_ms"] / matmul_ms  # type: ignore[operator]
         out["train_steps_per_s_x_matmul512_ms"] = float(out["train_steps_per_s"]) * matmul_ms  # type: ignore[arg-type]
