@@ -282,6 +282,14 @@ def test_policy_benchmark_reports_rates(tiny_root, monkeypatch) -> None:
                          "renderer_calls_per_step", "renderer_ms_per_call",
                          "update_ms_per_step"}
     assert prof["renderer_calls_per_step"] > 0 and prof["renderer_ms_per_step"] > 0
+    # two DD-PPO processes (gloo), one thread each, beside one process in the same run
+    two = bench_policy(preset="tiny-fast", num_envs=2, steps=4, threads=2, procs=2)
+    assert two["procs"] == 2 and two["threads_per_process"] == 1 and two["num_envs_total"] == 4
+    assert len(two["per_process_train_steps_per_s"]) == 2
+    assert two["train_steps_per_s"] > 0 and two["one_process"]["train_steps_per_s"] > 0
+    assert two["train_steps_per_s"] >= min(two["per_process_train_steps_per_s"]) * 2 * 0.99
+    with pytest.raises(ValueError, match="procs=0"):
+        bench_policy(procs=0)
 
 
 def test_publish_policy_writes_weights_and_a_card(policy_run, tiny_root, tmp_path) -> None:
@@ -374,3 +382,37 @@ def test_frozen_features_read_a_lite_renderers_pooled_inputs():
     got = policy.frozen.echoes(echo)
     assert torch.allclose(got, want, atol=1e-5)
     assert not torch.allclose(got, unpooled, atol=1e-3)
+
+
+def test_pooled_map_inputs_give_the_crops_outputs_and_a_small_buffer(tiny_root) -> None:
+    """A ``pooled`` map encoder's policy pools the crop once in ``inputs``: its rollout buffer
+    holds (4, G, G) floats instead of the (S, S, 4) crop, and its features are those of the
+    network reading the crop itself; the spread schedule, which reads the crop, keeps it."""
+    from activerir.env.config import EnvConfig
+    from activerir.env.environment import load_scenes, observation_space
+    from activerir.env.tables import build_env_tables
+    from activerir.env.vector import ActiveAcousticSamplingVectorEnv
+
+    cfg = EnvConfig(time_budget=6, sample_budget=2, reward=replace(EnvConfig().reward,
+                                                                    acoustic=0.0))
+    tables = build_env_tables(load_scenes("train", "tiny", tiny_root, None), cfg)
+    env = ActiveAcousticSamplingVectorEnv(3, config=cfg, tables=tables)
+    obs, _ = env.reset(seed=1)
+    for _ in range(3):  # a map with something on it
+        obs, *_ = env.step(np.array([0, 1, 2]))
+    torch.manual_seed(0)
+    policy = ActiveRIRPolicy(PolicyConfig.preset_config("tiny", map_encoder="pooled"))
+    assert policy.config.pools_map_input and "map" not in policy.config.input_keys
+    space = policy.input_space(observation_space(tables, cfg))
+    grid = policy.config.map_grid
+    assert space["map_pooled"] == ((4, grid, grid), np.dtype(np.float32))
+    x = policy.inputs(obs)
+    crop = {**{k: v for k, v in x.items() if k != "map_pooled"},
+            "map": torch.as_tensor(np.asarray(obs["map"]))}
+    assert float(x["map_pooled"].sum()) > 0
+    with torch.no_grad():
+        assert torch.equal(policy.encode(x), policy.encode(crop))
+    buf = RolloutBuffer.for_policy(4, 3, policy, observation_space(tables, cfg))
+    assert "map" not in buf.obs and buf.obs["map_pooled"].shape[-3:] == (4, grid, grid)
+    spread = PolicyConfig.preset_config("tiny", map_encoder="pooled", sampling="spread")
+    assert not spread.pools_map_input and "map" in spread.input_keys

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 import torch
 
+from activerir.data.acoustic_model import Queries
 from activerir.models.policy import ActiveRIRPolicy, PolicyConfig, load_policy
 from activerir.training.policy import REWARDS, TrainPolicyArgs, train_policy
 
@@ -470,6 +471,47 @@ def test_deferred_batched_rewards_equal_immediate_ones(tiny_root) -> None:
         assert torch.allclose(rewards[0], rewards[1], atol=atol, rtol=1e-4), \
             (rewards[0] - rewards[1]).abs().max()
         assert float(rewards[0].abs().sum()) > 0
+
+
+def test_reward_by_view_id_equals_a_context_per_call(tiny_root) -> None:
+    """The reward's per-view path (features and what each view saw kept per view id, the
+    error computed in torch) gives the errors of a fresh Context and ``predict`` per call,
+    for contexts that grow, repeat a view or start over, warmed or not."""
+    from activerir.env.config import EnvConfig
+    from activerir.env.core import EpisodeBatch
+    from activerir.env.environment import load_scenes
+    from activerir.env.rewards import query_errors
+    from activerir.env.tables import build_env_tables
+    from activerir.models.acoustic import FSRIRModel
+    from activerir.models.pretrained import default_weights
+
+    scenes = load_scenes("train", "tiny", tiny_root, None)
+    cfg = EnvConfig(time_budget=6, sample_budget=4)
+    tables = build_env_tables(scenes, cfg)
+    model = FSRIRModel.load(default_weights(), spec_profile=scenes[0].spec_profile)
+    assert model.model.config.context_sight and model.model.config.query_locality
+    lazy, warm = (EpisodeBatch(tables, cfg, 1, model) for _ in range(2))
+    assert warm.warm_reward_views() == 4 * int(tables.node_offset[-1])
+    rng = np.random.default_rng(3)
+    for sc, st in enumerate(tables.scenes):
+        first = 4 * int(tables.node_offset[sc])
+        views = rng.choice(np.arange(first, 4 * int(tables.node_offset[sc + 1])), 6,
+                           replace=False)
+        queries = Queries(st.query_src, st.query_rcv)
+        for ctx in (views[:1], views[:3], views[:6], views[[2, 2, 5]], views[[4, 0]]):
+            want = query_errors(model.predict(lazy._context_of_global_views(ctx), queries),
+                                st.query_mag)
+            for core in (lazy, warm):
+                got = core._view_errors.errors(ctx, sc, queries, st.query_mag)
+                assert got.shape == want.shape and got.dtype == np.float64
+                np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-9)
+        assert not np.allclose(want, query_errors(model.predict(
+            lazy._context_of_global_views(views[:1]), queries), st.query_mag), rtol=1e-3)
+    mixed = np.array([0, 4 * int(tables.node_offset[1])])
+    with pytest.raises(ValueError, match="more than one scene"):
+        lazy._view_errors.errors(mixed, 0, queries, st.query_mag)
+    with pytest.raises(ValueError, match="empty context"):
+        lazy._view_errors.errors(np.array([], np.int64), 0, queries, st.query_mag)
 
 
 def test_regression_negative_threads_is_a_message_not_a_traceback() -> None:

@@ -27,7 +27,8 @@ class BenchArgs:
     policy_steps: int = 0  # policy: rollout steps per environment (0: one episode, T + 1)
     policy_defer: bool = False  # policy: acoustic rewards batched at the rollout's end
     policy_queries: int = 60  # policy: K, fixed queries of the acoustic reward
-    policy_threads: int = 2  # policy: torch threads (the target is for 2 cores)
+    policy_threads: int = 2  # policy: torch threads in all (the target is for 2 cores)
+    policy_procs: int = 2  # policy: DD-PPO processes sharing the threads (1: one process)
     policy_reward: str = "default"  # policy: reward renderer (default: committed FS-RIR, or a .pt)
     renderer_preset: str = "default"  # renderer: FS-RIR preset timed (default: the committed's)
 
@@ -160,7 +161,8 @@ def cmd_bench(a: BenchArgs) -> int:
 
         result = bench_policy(preset=a.policy_preset, steps=a.policy_steps, seed=a.seed,
                               defer_rewards=a.policy_defer, reward_queries=a.policy_queries,
-                              threads=a.policy_threads, reward_weights=a.policy_reward)
+                              threads=a.policy_threads, reward_weights=a.policy_reward,
+                              procs=a.policy_procs)
         result["machine"] = machine()
     else:
         raise SystemExit(f"unknown bench target {a.target!r}; expected sim, env, renderer or "

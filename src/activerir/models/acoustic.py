@@ -408,5 +408,5 @@ def acoustic_model_from_spec(spec: str, spec_profile: str) -> AcousticModel:
     return FSRIRModel.load(path, spec_profile=spec_profile)
 
 
-__all__ = ["FSRIRModel", "ViewErrors", "NAFContextModel", "MeanEchoModel", "acoustic_model_from_spec",
-           "scene_bounds", "check_inside"]
+__all__ = ["FSRIRModel", "ViewErrors", "NAFContextModel", "MeanEchoModel",
+           "acoustic_model_from_spec", "scene_bounds", "check_inside"]

@@ -130,7 +130,11 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
         raise ValueError(f"threads={threads}: expected at least 1")
     if procs == 1:
         return _bench_rank(DistInfo(), **kwargs)  # type: ignore[arg-type]
-    return _bench_ddp(procs, kwargs)
+    out = _bench_ddp(procs, kwargs)
+    one = _bench_rank(DistInfo(), **kwargs)  # type: ignore[arg-type]
+    out["one_process"] = {k: one[k] for k in ("train_steps_per_s", "profile", "update_ms",
+                                              "rollout_steps_per_s_nearest", "matmul512_ms")}
+    return out
 
 
 def _bench_ddp(procs: int, kwargs: dict[str, Any]) -> dict[str, object]:
@@ -141,9 +145,8 @@ def _bench_ddp(procs: int, kwargs: dict[str, Any]) -> dict[str, object]:
 
     import torch.multiprocessing as mp
 
-    from activerir.training.distributed import free_port
-
     from activerir.env.bench import bench_data
+    from activerir.training.distributed import free_port
 
     bench_data(log=lambda m: print(m, file=sys.stderr))  # built here once, not by every rank
     with tempfile.TemporaryDirectory(prefix="activerir-bench-") as tmp:

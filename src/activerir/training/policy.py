@@ -43,6 +43,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
@@ -259,6 +260,10 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     env = ActiveAcousticSamplingVectorEnv(
         a.num_envs, config=cfg_env, acoustic_model=model,
         tables=build_env_tables(train_scenes, cfg_env))
+    warm_s = time.perf_counter()
+    if env.core.warm_reward_views() and info.is_main and a.progress:  # per-view work, once
+        print(f"reward renderer: every view of {len(train_scenes)} scenes encoded in "
+              f"{time.perf_counter() - warm_s:.1f} s", file=sys.stderr)
     val_env = None
     if info.is_main and a.val_episodes > 0:
         val_scenes = _scenes(a.val_split, a, a.num_val_scenes)
