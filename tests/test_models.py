@@ -498,3 +498,31 @@ def test_locality_bias_makes_queries_listen_to_nearby_samples() -> None:
                                        args["ctx_mask"])
     with pytest.raises(ValueError, match="ctx_pose"):
         blind.decode_queries(memory, pad, args["ctx_pose"][:, 0], args["q_src"], args["q_rcv"])
+
+
+def test_decoding_queries_that_see_only_themselves_equals_the_decoder_module() -> None:
+    """The eval-mode decoder path (each query's self-attention is its own value) gives the
+    nn.TransformerDecoder's output, with a padding mask and with additive locality logits."""
+    from activerir.models.fsrir import _decode_own_queries, _plain_post_norm
+
+    torch.manual_seed(0)
+    model = FSRIR(FSRIRConfig.preset_config("cpu-lite")).eval()
+    assert _plain_post_norm(model.decoder)
+    b, k, m, heads = 2, 7, 6, model.config.n_heads
+    q, memory = torch.randn(b, k, model.config.d_model), torch.randn(b, m, model.config.d_model)
+    pad = torch.zeros(b, m, dtype=torch.bool)
+    pad[1, 4:] = True  # the second context is shorter
+    only_self = ~torch.eye(k, dtype=torch.bool)
+    bias = torch.randn(b, heads, k, m).masked_fill(pad[:, None, None, :], float("-inf"))
+    with torch.no_grad():
+        padded = model.decoder(q, memory, tgt_mask=only_self, memory_key_padding_mask=pad)
+        got = _decode_own_queries(model.decoder, q, memory, ~pad[:, None, None, :])
+        assert torch.allclose(got, padded, atol=1e-5)
+        want = model.decoder(q, memory, tgt_mask=only_self,
+                             memory_mask=bias.reshape(b * heads, k, m))
+        got = _decode_own_queries(model.decoder, q, memory, bias)
+        assert torch.allclose(got, want, atol=1e-5)
+        # the padding matters: attending to it would change the short context's queries
+        loose = _decode_own_queries(model.decoder, q, memory, torch.ones(b, 1, 1, m, dtype=bool))
+        assert torch.allclose(loose[0], padded[0], atol=1e-5)
+        assert not torch.allclose(loose[1], padded[1], atol=1e-3)

@@ -30,7 +30,7 @@ from activerir.data.acoustic_model import AcousticModel, Context, Queries
 from activerir.data.scene_data import SceneData
 from activerir.models.baselines import MeanEchoModel
 from activerir.models.checkpoint import load_checkpoint
-from activerir.models.fsrir import FSRIR, check_context, check_profile, prepare_images
+from activerir.models.fsrir import FSRIR, BasisDecoder, check_context, check_profile, prepare_images
 from activerir.models.naf import NAFConfig, NAFModel, fit_naf
 from activerir.models.sight import combine_sight, sight_parts
 
@@ -343,6 +343,9 @@ class ViewErrors:
             memory, pad = fsrir.encode_context(None, None, pose, mask, features=feats)
             sight = (self._sight_of(key, ids, q_src, q_rcv) if fsrir.config.context_sight
                      else None)
+            if isinstance(fsrir.spec_decoder, BasisDecoder):  # the error without the output
+                h = fsrir.query_tokens(memory, pad, pose[:, 0], q_src, q_rcv, sight, pose)
+                return fsrir.spec_decoder.exp_l1(h[0], gt).numpy()
             pred = fsrir.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight, pose)
             err = (pred[0].exp_() - gt).abs_().flatten(1).mean(-1, dtype=torch.float64)
             return err.numpy()

@@ -325,6 +325,14 @@ class BasisDecoder(nn.Module):
         out = torch.addmm(self.mean, self.coef(tokens), self.basis)  # (N, F * T * 2)
         return out.view(tokens.shape[0], *self.shape)
 
+    def exp_l1(self, tokens: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+        """(N,) float64 mean |exp(forward(tokens)) - target| of each token's output against
+        linear magnitudes ``target`` (N, 2, F, T): the STFT L1 straight from the tokens, in
+        place in one buffer (equal to scoring :meth:`forward` up to float32 summation)."""
+        out = torch.mm(self.coef(tokens), self.basis).add_(self.mean)  # (N, F * T * 2)
+        out.exp_().sub_(target.reshape(out.shape)).abs_()
+        return out.sum(-1).double() / out.shape[1]
+
     @torch.no_grad()
     def init_from_outputs(self, log_mag: torch.Tensor) -> torch.Tensor:
         """Mean and basis from example outputs (M, 2, F, T) (M >= R): the mean and the top R
@@ -545,6 +553,17 @@ class FSRIR(nn.Module):
         context; ``ref`` (B, 3) is the first context pose; ``sight`` (B, K, SIGHT_DIM) from
         :meth:`query_sight` when the config has ``context_sight``; ``ctx_pose`` (B, C, 3) the
         context's poses when it has ``query_locality``."""
+        h = self.query_tokens(memory, pad, ref, q_src, q_rcv, sight, ctx_pose)
+        b, k = q_src.shape[:2]
+        out = self.spec_decoder(h.reshape(b * k, -1))  # (B*K, 2, F, T)
+        return out.view(b, k, *self.config.spec_shape)
+
+    def query_tokens(self, memory: torch.Tensor, pad: torch.Tensor, ref: torch.Tensor,
+                     q_src: torch.Tensor, q_rcv: torch.Tensor,
+                     sight: torch.Tensor | None = None,
+                     ctx_pose: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, K, d) the transformer decoder's output per query, before the spectrogram
+        decoder (arguments as :meth:`decode_queries`)."""
         b, k = q_src.shape[:2]
         q_in = self.pose_enc(relative_pose5(q_src, q_rcv, ref))  # (B, K, P)
         if self.query_geo is not None:
@@ -557,9 +576,8 @@ class FSRIR(nn.Module):
             q_in = torch.cat([q_in, sight.to(q_in.dtype)], dim=-1)  # (B, K, P + G + 4)
         q = self.query_proj(q_in)  # (B, K, d)
         # each query may attend to itself only: no query-query interaction
-        only_self = ~torch.eye(k, dtype=torch.bool, device=q.device)  # (K, K) True = blocked
         if self.locality is None:
-            h = self.decoder(q, memory, tgt_mask=only_self, memory_key_padding_mask=pad)
+            mask = ~pad[:, None, None, :]  # (B, 1, 1, M*C) True = attend
         else:
             if ctx_pose is None or ctx_pose.shape[0] != b or \
                     pad.shape[1] % max(ctx_pose.shape[1], 1):
@@ -567,12 +585,16 @@ class FSRIR(nn.Module):
                                  "(B, C, 3) of the encoded context")
             modalities = pad.shape[1] // ctx_pose.shape[1]
             bias = self.locality(ctx_pose, q_src, q_rcv, modalities)  # (B, H, K, M*C)
-            bias = bias.masked_fill(pad[:, None, None, :], float("-inf"))
+            mask = bias.masked_fill(pad[:, None, None, :], float("-inf"))
+        if not self.training and _plain_post_norm(self.decoder):
+            return _decode_own_queries(self.decoder, q, memory, mask)
+        only_self = ~torch.eye(k, dtype=torch.bool, device=q.device)  # (K, K) True = blocked
+        if self.locality is None:
+            h = self.decoder(q, memory, tgt_mask=only_self, memory_key_padding_mask=pad)
+        else:
             h = self.decoder(q, memory, tgt_mask=only_self,
-                             memory_mask=bias.reshape(b * self.config.n_heads, k, -1))
-        # h: (B, K, d)
-        out = self.spec_decoder(h.reshape(b * k, -1))  # (B*K, 2, F, T)
-        return out.view(b, k, *self.config.spec_shape)
+                             memory_mask=mask.reshape(b * self.config.n_heads, k, -1))
+        return h  # (B, K, d)
 
     def _tokens(self, feats: torch.Tensor, valid: torch.Tensor, pose_enc: torch.Tensor,
                 tag: int) -> torch.Tensor:
@@ -622,6 +644,37 @@ class FSRIR(nn.Module):
     def check_compatible(self, spec_profile: str) -> None:
         """Raise unless this renderer reads and predicts spectrogram profile ``spec_profile``."""
         check_profile(self.config, spec_profile)
+
+
+def _plain_post_norm(decoder: nn.TransformerDecoder) -> bool:
+    """True if every layer is a post-norm ReLU layer (PyTorch's default, FS-RIR's)."""
+    return all(not layer.norm_first and layer.activation is F.relu
+               for layer in decoder.layers)
+
+
+def _decode_own_queries(decoder: nn.TransformerDecoder, x: torch.Tensor, memory: torch.Tensor,
+                        mask: torch.Tensor) -> torch.Tensor:
+    """``decoder`` (eval mode) on queries x (B, K, d) that each attend only to themselves,
+    against ``memory`` (B, M, d) under a cross-attention ``mask`` (B, 1 or H, K or 1, M; bool,
+    True = attend, or float logits to add). Self-attention over one allowed key is that key's
+    value, so it is computed as such: the module's output (the same operations, less the K x K
+    attention and the mask conversions), at about half its time on the CPU."""
+    for layer in decoder.layers:
+        sa, ca = layer.self_attn, layer.multihead_attn
+        d, heads = x.shape[-1], ca.num_heads
+        v = F.linear(x, sa.in_proj_weight[2 * d:], sa.in_proj_bias[2 * d:])
+        x = layer.norm1(x + sa.out_proj(v))
+        b, k, _ = x.shape
+        m = memory.shape[1]
+        q = F.linear(x, ca.in_proj_weight[:d], ca.in_proj_bias[:d])
+        kv = F.linear(memory, ca.in_proj_weight[d:], ca.in_proj_bias[d:])  # (B, M, 2d)
+        q = q.view(b, k, heads, d // heads).transpose(1, 2)  # (B, H, K, dh)
+        kk = kv[..., :d].view(b, m, heads, d // heads).transpose(1, 2)
+        vv = kv[..., d:].view(b, m, heads, d // heads).transpose(1, 2)
+        a = F.scaled_dot_product_attention(q, kk, vv, attn_mask=mask)  # (B, H, K, dh)
+        x = layer.norm2(x + ca.out_proj(a.transpose(1, 2).reshape(b, k, d)))
+        x = layer.norm3(x + layer.linear2(F.relu(layer.linear1(x))))
+    return decoder.norm(x) if decoder.norm is not None else x
 
 
 def echo_input(cfg: FSRIRConfig, echo_log: torch.Tensor) -> torch.Tensor:
