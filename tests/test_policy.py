@@ -290,6 +290,8 @@ def test_policy_benchmark_reports_rates(tiny_root, monkeypatch) -> None:
     assert two["train_steps_per_s"] >= min(two["per_process_train_steps_per_s"]) * 2 * 0.99
     with pytest.raises(ValueError, match="procs=0"):
         bench_policy(procs=0)
+    with pytest.raises(ValueError, match="threads=1 for procs=2"):
+        bench_policy(procs=2, threads=1)
 
 
 def test_publish_policy_writes_weights_and_a_card(policy_run, tiny_root, tmp_path) -> None:

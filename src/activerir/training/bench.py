@@ -126,8 +126,9 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
               "reward_weights": reward_weights}
     if procs < 1:
         raise ValueError(f"procs={procs}: expected at least 1 process")
-    if threads < 1:
-        raise ValueError(f"threads={threads}: expected at least 1")
+    if threads < procs:
+        raise ValueError(f"threads={threads} for procs={procs}: each process needs at least "
+                         "one thread of the total")
     if procs == 1:
         return _bench_rank(DistInfo(), **kwargs)  # type: ignore[arg-type]
     out = _bench_ddp(procs, kwargs)
