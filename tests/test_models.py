@@ -526,3 +526,13 @@ def test_decoding_queries_that_see_only_themselves_equals_the_decoder_module() -
         loose = _decode_own_queries(model.decoder, q, memory, torch.ones(b, 1, 1, m, dtype=bool))
         assert torch.allclose(loose[0], padded[0], atol=1e-5)
         assert not torch.allclose(loose[1], padded[1], atol=1e-3)
+
+
+def test_renderer_benchmark_times_the_reward_call_by_view_id() -> None:
+    from activerir.models.bench import bench_renderer
+
+    r = bench_renderer("tiny-lite", reps=2, train_steps=1, naf_steps=2)
+    for key in ("predict_ms_60q_ctx20", "predict_ms_60q_ctx20_grown_by_one",
+                "reward_errors_ms_60q_ctx20", "matmul512_ms", "train_step_ms"):
+        assert r[key] > 0, key
+    assert r["preset"] == "tiny-lite" and r["naf_fit_steps"] == 2

@@ -7,6 +7,9 @@
   (2 by default, the target machine); ``predict_cpu_ms`` is its process CPU time (less
   sensitive to a shared machine); ``..._grown_by_one``: the RL reward's case, the context
   grew by one sample since the last call (only that sample goes through the CNNs);
+  ``reward_errors_ms_60q_ctx20``: what the RL reward calls since session 12,
+  :class:`~activerir.models.acoustic.ViewErrors` scoring the 60 predictions of a 20-sample
+  context whose views' per-view work is kept (as in training, once every view was seen);
 - ``matmul512_ms`` and ``predict_ratio_vs_matmul512``: a 512 x 512 matmul measured in the same
   run, so a loaded machine shows in both; ``mean_echo_predict_ms``: the mean-echo baseline;
 - ``train_samples_per_s``: training datapoints (20 context samples, 60 queries each) per second
@@ -29,7 +32,7 @@ import torch
 
 from activerir.data.acoustic_model import Context, Queries
 from activerir.io import write_json_atomic
-from activerir.models.acoustic import FSRIRModel
+from activerir.models.acoustic import FSRIRModel, ViewErrors
 from activerir.models.baselines import MeanEchoModel
 from activerir.models.fsrir import FSRIR, FSRIRConfig, prepare_images
 from activerir.models.losses import renderer_loss
@@ -75,8 +78,10 @@ def _timed(fn: Callable[[], object], reps: int, warmup: int = 3,
 
 def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch: int = 8,
                    train_steps: int = 5, n_context: int = 20, n_queries: int = 60,
-                   image_size: int | None = None, seed: int = 0) -> dict[str, float | int | str]:
-    """Time one FS-RIR preset; see the module docstring for the keys."""
+                   image_size: int | None = None, seed: int = 0, naf_steps: int | None = None
+                   ) -> dict[str, float | int | str]:
+    """Time one FS-RIR preset; see the module docstring for the keys (``naf_steps``: the
+    NAF fit's steps, default its preset's)."""
     old_threads = torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
@@ -96,6 +101,13 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
         head = Context(ctx.poses[:-1], ctx.echo_mag[:-1], ctx.rgb[:-1], ctx.depth[:-1])
         grown = _timed(lambda: adapter.predict(ctx, queries), reps,
                        setup=lambda: adapter.predict(head, queries))
+        # what the RL reward now calls: errors by view id, every view's per-view work kept
+        views = ViewErrors(adapter, lambda ids: Context(ctx.poses[ids], ctx.echo_mag[ids],
+                                                        ctx.rgb[ids], ctx.depth[ids]))
+        ids = np.arange(n_context)
+        target = np.full((n_queries, *cfg.spec_shape), 1e-3, np.float32)
+        views.warm(ids, 0, queries, target)
+        reward = _timed(lambda: views.errors(ids, 0, queries, target), reps)
         mean_model = MeanEchoModel(cfg.spec_profile)
         base = _timed(lambda: mean_model.predict(ctx, queries), reps)
         a, b = torch.randn(512, 512), torch.randn(512, 512)
@@ -129,7 +141,8 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
 
         naf_cfg = NAFConfig.preset_config("cpu", spec_profile=cfg.spec_profile)
         t0, c0 = time.perf_counter(), time.process_time()
-        fit_naf(ctx.poses[:, :2], ctx.poses, ctx.echo_mag, (0.0, 0.0, 8.0, 8.0), naf_cfg)
+        fit_naf(ctx.poses[:, :2], ctx.poses, ctx.echo_mag, (0.0, 0.0, 8.0, 8.0), naf_cfg,
+                steps=naf_steps)
         naf_wall, naf_cpu = time.perf_counter() - t0, time.process_time() - c0
         load_end = os.getloadavg()[0]
         return {
@@ -141,6 +154,7 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
             "predict_cpu_ms": round(cold["cpu"], 2),
             "predict_ms_60q_ctx20_grown_by_one": round(grown["median"], 2),
             "predict_grown_ms_min": round(grown["min"], 2),
+            "reward_errors_ms_60q_ctx20": round(reward["median"], 2),
             "mean_echo_predict_ms": round(base["median"], 3),
             "matmul512_ms": round(matmul["median"], 3),
             "predict_ratio_vs_matmul512": round(cold["median"] / max(matmul["median"], 1e-6), 1),
@@ -149,7 +163,7 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
             "train_samples_per_s": round(batch / (train["median"] / 1e3), 2),
             "naf_fit_s_ctx20": round(naf_wall, 1),
             "naf_fit_cpu_s": round(naf_cpu, 1),
-            "naf_fit_steps": naf_cfg.steps,
+            "naf_fit_steps": naf_steps or naf_cfg.steps,
             "load_avg_1min_start": round(load, 2),
             "load_avg_1min_end": round(load_end, 2),
         }
