@@ -341,16 +341,19 @@ class EpisodeBatch:
             local = nearest_query(self.tables.view_xy[view], view % 4 * np.pi / 2, st.query_rcv)
         return acoustic_reward(prev, new, scope, local)
 
-    def context_errors(self, row: int) -> np.ndarray:
-        """(K,) errors of the model on the fixed queries given episode ``row``'s context."""
+    def context_errors(self, row: int, extra_view: int | None = None) -> np.ndarray:
+        """(K,) errors of the model on the fixed queries given episode ``row``'s context
+        (``extra_view``: as it would be after sampling that global view id too)."""
         sc = int(self.scene[row])
         st = self.tables.scenes[sc]
         assert self.model is not None, "context_errors needs the reward's acoustic model"
         queries = Queries(st.query_src, st.query_rcv)
+        views = self.context[row, : self.taken[row]]
+        if extra_view is not None:
+            views = np.append(views, extra_view)
         if self._view_errors is not None:
-            return self._view_errors.errors(self.context[row, : self.taken[row]], sc, queries,
-                                            st.query_mag)
-        pred = self.model.predict(self.context_of(row), queries)
+            return self._view_errors.errors(views, sc, queries, st.query_mag)
+        pred = self.model.predict(self._context_of_views(sc, views), queries)
         return query_errors(np.asarray(pred, np.float32), st.query_mag)
 
     def eval_error(self, row: int, model: AcousticModel, samples: int | None = None) -> float:

@@ -77,6 +77,8 @@ class OracleTeacher:
     def _errors(self, row: int, extra_view: int) -> np.ndarray:
         from activerir.data.acoustic_model import Queries
 
+        if self.model is self.core.model:  # the reward's renderer: its per-view path
+            return self.core.context_errors(row, extra_view)
         st = self.core.tables.scenes[self.core.scene[row]]
         pred = self.model.predict(self.core.context_of(row, extra_view),
                                   Queries(st.query_src, st.query_rcv))
