@@ -348,9 +348,7 @@ class EpisodeBatch:
         st = self.tables.scenes[sc]
         assert self.model is not None, "context_errors needs the reward's acoustic model"
         queries = Queries(st.query_src, st.query_rcv)
-        views = self.context[row, : self.taken[row]]
-        if extra_view is not None:
-            views = np.append(views, extra_view)
+        views = self._views_of(row, extra_view)
         if self._view_errors is not None:
             return self._view_errors.errors(views, sc, queries, st.query_mag)
         pred = self.model.predict(self._context_of_views(sc, views), queries)
@@ -414,10 +412,12 @@ class EpisodeBatch:
         the true ones: the reward is the simulator's, which knows where each sample was taken
         (the pose readings are in ``context_reading``). ``extra_view``: a global view id
         appended, the context as it would be after sampling there."""
+        return self._context_of_views(int(self.scene[row]), self._views_of(row, extra_view))
+
+    def _views_of(self, row: int, extra_view: int | None = None) -> np.ndarray:
+        """Global view ids of episode ``row``'s samples, in order, plus ``extra_view``."""
         views = self.context[row, : self.taken[row]]
-        if extra_view is not None:
-            views = np.append(views, extra_view)
-        return self._context_of_views(int(self.scene[row]), views)
+        return views if extra_view is None else np.append(views, extra_view)
 
     # ------------------------------------------------------------------ observation
     def pose_reading(self, rows: np.ndarray) -> np.ndarray:

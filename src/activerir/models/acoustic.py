@@ -261,7 +261,11 @@ class ViewErrors:
         self._queries: dict[Hashable, tuple[torch.Tensor, torch.Tensor, torch.Tensor]] = {}
         self._sight: dict[tuple[Hashable, int], tuple[torch.Tensor, ...]] = {}
 
-    def _add_views(self, views: list[int]) -> None:
+    def _add_views(self, ids: list[int]) -> None:
+        """Do the per-view work (features, pose, horizon scan) of the views not done yet."""
+        views = [v for v in dict.fromkeys(ids) if v not in self._feats]
+        if not views:
+            return
         context = self.make_context(np.asarray(views, np.int64))
         check_context(context, self.model.spec_profile)
         fsrir = self.model.model
@@ -317,9 +321,7 @@ class ViewErrors:
             q_src, q_rcv, _ = self._query_set(key, queries, target)
             for s in range(0, len(ids), chunk):
                 part = ids[s: s + chunk]
-                new = [v for v in part if v not in self._feats]
-                if new:
-                    self._add_views(new)
+                self._add_views(part)
                 if self.model.model.config.context_sight:
                     self._sight_of(key, part, q_src, q_rcv)
 
@@ -333,9 +335,7 @@ class ViewErrors:
             raise ValueError("empty context: an acoustic model needs at least one sample")
         fsrir = self.model.model
         with torch.inference_mode():
-            new = [v for v in dict.fromkeys(ids) if v not in self._feats]
-            if new:
-                self._add_views(new)
+            self._add_views(ids)
             q_src, q_rcv, gt = self._query_set(key, queries, target)
             pose = torch.stack([self._pose[v] for v in ids])[None]  # (1, C, 3)
             mask = torch.ones(1, len(ids), dtype=torch.bool)
