@@ -103,9 +103,15 @@ def test_regression_default_lattice_drops_the_guest_bedroom_and_says_so(flat: Sc
     g = build_navgrid(flat)
     assert g.fit is None and _moves_through(g, DOORS["guest"]) == 0
     d = g.dropped
-    assert d is not None and len(d.components) >= 1 and d.discarded_nodes >= 2
+    assert d is not None and len(d.components) >= 1
+    # What the feature promises: the guest bedroom (x 1.6..4.5, y 5.15..9; lattice points at
+    # least 0.35 m inside it) has no kept node, and its nodes are reported as discarded. Other
+    # single nodes may be discarded too, depending on whether a ray 0.1 m from a jamb hits on
+    # this machine's floating point; this test does not turn on that.
+    guest = (1.6, 4.5, 5.15, 9.0)
+    assert not _in(guest, g.nodes).any()
     lost = np.concatenate(d.components)
-    assert (lost[:, 1] > 5.15).all()  # the discarded nodes are the guest bedroom's
+    assert _in(guest, lost).sum() >= 2
     for p in (FREE_GUEST, BEHIND_GUEST_BED):  # its floor is reported as not reached
         assert np.abs(d.unreached - np.array(p)).max(1).min() < d.cell
     assert d.unreached_area > 3.0 and d.free_area > 25.0
