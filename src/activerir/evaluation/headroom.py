@@ -63,6 +63,7 @@ class HeadroomArgs:
     oracle_selects_on: str = "pool"  # pool (single renders) or eval-half (see below)
     naf_scenes: int = 0  # also fit NAF on `budget` random echoes in the first N scenes (slow)
     seed: int = 0  # seed of contexts, spreads and candidates
+    band_sizes: tuple[int, ...] = (20, 200)  # context sizes scored by frame band and sight
     json: str | None = "results/headroom_test.json"  # the report (a .md table goes beside it)
     plot: str | None = "results/headroom_test.png"  # the picture
     progress: bool = True  # show a progress bar
@@ -238,6 +239,13 @@ def markdown(report: dict[str, object]) -> str:
     if "naf_budget" in s:
         lines.append(f"\nNAF on {b} random echoes: {s['naf_budget'] * 1e3:.2f}e-3 "
                      f"(first {a['naf_scenes']} scenes)")
+    if report.get("bands"):
+        from activerir.evaluation.bands import markdown as band_markdown
+
+        lines += ["", "## By frame band and line of sight", "",
+                  "Each band: its share of the STFT L1 over its share for one engine render "
+                  "(below 1: better than rendering once more). Line of sight from the scene "
+                  "mesh, for evaluation only.", "", band_markdown(report["bands"])]
     return "\n".join(lines) + "\n"
 
 
@@ -305,11 +313,18 @@ def run_headroom(a: HeadroomArgs, echo: bool = False) -> dict[str, object]:
         naf = NAFContextModel.for_scene if si < a.naf_scenes else None
         per_scene[d.scene_id] = scene_headroom(d, si, models, renderer, a, naf)
     summary = summarize(per_scene, a, renderer)
+    from activerir.evaluation.bands import band_report
+
+    bands = band_report(scenes, {renderer: models[renderer]}, sizes=a.band_sizes,
+                        contexts_per_scene=a.contexts_per_scene, seed=a.seed,
+                        scene_root=str(Path(a.root) / a.profile / "scenes"),
+                        progress=a.progress) if a.band_sizes else None
     report = {
         "format_version": HEADROOM_FORMAT_VERSION, "split": a.split, "profile": a.profile,
         "renderer": a.model, "clean_renders": scenes[0].eval_clean.renders,
         "args": asdict(a), **summary["ratios"],  # type: ignore[dict-item]
-        "summary": summary, "per_scene": per_scene, "seconds": time.perf_counter() - t0,
+        "summary": summary, "per_scene": per_scene, "bands": bands,
+        "seconds": time.perf_counter() - t0,
     }
     text = markdown(report)
     if echo:

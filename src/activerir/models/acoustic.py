@@ -395,18 +395,30 @@ class NAFContextModel:
 
 def acoustic_model_from_spec(spec: str, spec_profile: str) -> AcousticModel:
     """The acoustic model a command line names: ``nearest`` (the nearest-echo model),
-    ``default`` (the committed FS-RIR) or an FS-RIR checkpoint path; ValueError otherwise."""
+    ``default`` (the committed renderer: the committed FS-RIR, level-corrected when a level
+    corrector is committed), ``fsrir`` (the committed FS-RIR alone), an FS-RIR checkpoint path
+    or a level-corrector path (:mod:`activerir.models.level`, over the base it names);
+    ValueError otherwise."""
     if spec == "nearest":
         from activerir.env.models import NearestEchoModel
 
         return NearestEchoModel(spec_profile=spec_profile)
+    from activerir.models.level import LevelCorrectedModel, LevelNet, default_level, is_level
+
+    if spec == "default" and default_level() is not None:
+        spec = str(default_level())
+    if spec not in ("default", "fsrir") and is_level(spec):
+        net, meta = LevelNet.load(spec)
+        base = acoustic_model_from_spec(str(meta.get("base", "fsrir")), spec_profile)
+        return LevelCorrectedModel(base, net)
     from activerir.models.pretrained import resolve_weights
 
-    path = resolve_weights(spec)
+    path = resolve_weights("default" if spec == "fsrir" else spec)
     if path is None:
-        what = "this checkout has no committed FS-RIR weights" if spec == "default" else \
-            "no such renderer; expected nearest, default (the committed FS-RIR) or a .pt " \
-            "file from activerir train-renderer"
+        what = "this checkout has no committed FS-RIR weights" if spec in ("default", "fsrir") \
+            else "no such renderer; expected nearest, default (the committed renderer), " \
+            "fsrir (the committed FS-RIR alone) or a .pt file from activerir train-renderer " \
+            "or fit-level"
         raise ValueError(f"--model {spec!r}: {what}")
     return FSRIRModel.load(path, spec_profile=spec_profile)
 

@@ -1,0 +1,268 @@
+"""A level corrector over any acoustic model: per-query gains on time-frequency cells.
+
+What the renderer gets wrong after the first reflections is mostly the *level* of the late
+field at a given source-receiver pair (which rooms they are in, how absorbing, how coupled),
+not the shape of the tail: scaling its prediction by one gain per query, ear and frame band,
+taken from the ground truth, roughly halves its error after 30 ms. This module predicts such
+gains from what the context says, with nothing privileged:
+
+- the base model's own prediction, as log mean magnitudes on a grid of cells (frame bands of
+  15.5, 31, 62, 124 and 248 ms edges by four frequency bands, :class:`CellGrid`);
+- the echoes' cell levels (monostatic: each says how live the room around its pose is, and how
+  fast it decays), nearest to the query's source and receiver and kernel-weighted around each,
+  with the distances that tell how far those measurements are;
+- the source-receiver geometry: distance and the direction of the source in the listener's
+  frame (which ear faces it).
+
+A small MLP (:class:`LevelNet`) maps these to the log ratio of the true cell level to the
+predicted one; :class:`LevelCorrectedModel` multiplies the base prediction by the predicted
+gains (piecewise constant over the cells), implementing the same ``AcousticModel`` protocol.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from activerir.acoustics.spectrogram import SpecProfile, get_profile
+from activerir.data.acoustic_model import AcousticModel, Context, Queries
+
+#: frame-band edges in milliseconds (the last band runs to the end)
+TIME_EDGES_MS = (0.0, 15.5, 31.0, 62.0, 124.0, 248.0)
+#: frequency-band edges in Hz (the last band runs to Nyquist)
+FREQ_EDGES_HZ = (0.0, 500.0, 1500.0, 4000.0)
+#: width (m) of the Gaussian kernel that averages the echoes around a source or receiver
+KERNEL_M = 1.5
+#: depth (m) a view's misses read as (the camera's range)
+SIGHT_MAX_DEPTH = 10.0
+_EPS = 1e-6
+LEVEL_FORMAT_VERSION = 1
+#: the committed corrector's file name under the weights folder
+LEVEL_WEIGHTS_NAME = "level-cpu.pt"
+
+
+@dataclass(frozen=True)
+class CellGrid:
+    """Frame and frequency bin edges of the cells (each tuple ends at the axis length)."""
+
+    t_edges: tuple[int, ...]
+    f_edges: tuple[int, ...]
+
+    @classmethod
+    def for_profile(cls, profile: str | SpecProfile, sample_rate: int = 16_000) -> CellGrid:
+        p = get_profile(profile)
+        frame_ms = 1000.0 * p.hop / sample_rate
+        t = sorted({min(p.n_frames, round(ms / frame_ms)) for ms in TIME_EDGES_MS} |
+                   {p.n_frames})
+        hz_per_bin = sample_rate / p.n_fft
+        f = sorted({min(p.n_freq, round(hz / hz_per_bin)) for hz in FREQ_EDGES_HZ} |
+                   {p.n_freq})
+        return cls(tuple(t), tuple(f))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(frequency bands, frame bands)."""
+        return len(self.f_edges) - 1, len(self.t_edges) - 1
+
+    def levels(self, mag: np.ndarray) -> np.ndarray:
+        """(..., F, T) linear magnitudes -> (..., nf, nt) log mean magnitude per cell."""
+        mag = np.asarray(mag, dtype=np.float32)
+        fsum = np.add.reduceat(mag, self.f_edges[:-1], axis=-2)  # (..., nf, T)
+        csum = np.add.reduceat(fsum, self.t_edges[:-1], axis=-1)  # (..., nf, nt)
+        area = np.outer(np.diff(self.f_edges), np.diff(self.t_edges)).astype(np.float32)
+        return np.log(csum / area + _EPS)
+
+    def expand(self, cells: np.ndarray) -> np.ndarray:
+        """(..., nf, nt) -> (..., F, T), each cell's value repeated over its bins."""
+        out = np.repeat(cells, np.diff(self.f_edges), axis=-2)
+        return np.repeat(out, np.diff(self.t_edges), axis=-1)
+
+
+def level_features(grid: CellGrid, context: Context, queries: Queries,
+                   base_levels: np.ndarray) -> np.ndarray:
+    """(K, D) float32 features of each query (see the module docstring).
+
+    ``base_levels``: (K, 2, nf, nt) cell levels of the base model's prediction.
+    """
+    k = len(queries)
+    echo = grid.levels(context.echo_mag).mean(axis=1).reshape(len(context), -1)  # (C, cells)
+    pxy = context.poses[:, :2]
+    src, rcv = queries.src[:, :2], queries.rcv[:, :2]
+    parts = [base_levels.reshape(k, -1), np.broadcast_to(echo.mean(0), (k, echo.shape[1]))]
+    for at in (src, rcv):
+        d = np.linalg.norm(at[:, None] - pxy[None], axis=-1)  # (K, C)
+        near = d.argmin(axis=1)
+        w = np.exp(-0.5 * (d / KERNEL_M) ** 2)
+        wsum = w.sum(axis=1, keepdims=True)
+        kernel = (w @ echo) / (wsum + _EPS)
+        # where no echo is near, fall back to the context mean
+        lam = wsum / (wsum + 0.5)
+        kernel = lam * kernel + (1 - lam) * echo.mean(0)
+        parts += [echo[near], kernel, d.min(axis=1, keepdims=True), np.log(wsum + _EPS)]
+    parts += _sight_features(context, queries)
+    delta = src - rcv
+    dist = np.linalg.norm(delta, axis=1, keepdims=True)
+    # the source's direction in the listener's frame: cos (ahead), sin (to the left)
+    ang = np.arctan2(src[:, 1:2] - rcv[:, 1:2], src[:, 0:1] - rcv[:, 0:1]) - queries.rcv[:, 2:3]
+    parts += [dist, np.log(dist + 0.25), 1.0 / (dist + 0.25), np.cos(ang), np.sin(ang),
+              np.full((k, 1), np.log(len(context)))]
+    return np.concatenate([np.asarray(p, np.float32) for p in parts], axis=1)
+
+
+def _sight_features(context: Context, queries: Queries) -> list[np.ndarray]:
+    """What the context's views saw of the source-receiver segment
+    (:func:`~activerir.models.sight.segment_sight`), and of the segments from the source and
+    from the receiver to the context pose nearest each (is that echo in the same room?)."""
+    from activerir.models.sight import horizon_scan, segment_sight
+
+    scan = horizon_scan(torch.as_tensor(context.depth, dtype=torch.float32), SIGHT_MAX_DEPTH)
+    pose = torch.as_tensor(context.poses, dtype=torch.float32)[None]
+    mask = torch.ones(1, len(context), dtype=torch.bool)
+    src = torch.as_tensor(queries.src[:, :2], dtype=torch.float32)
+    rcv = torch.as_tensor(queries.rcv, dtype=torch.float32)
+    out = []
+    pxy = context.poses[:, :2]
+    for a, b in ((src, rcv), (src, None), (rcv[:, :2], None)):
+        if b is None:  # to the nearest context pose
+            near = np.linalg.norm(a.numpy()[:, None] - pxy[None], axis=-1).argmin(1)
+            b = torch.as_tensor(context.poses[near], dtype=torch.float32)
+        f = segment_sight(pose, scan[None], mask, a[None], b[None], points=8)[0]  # (K, 4)
+        out.append(f.numpy())
+    return out
+
+
+@dataclass(frozen=True)
+class LevelConfig:
+    """The corrector's network and its training."""
+
+    hidden: int = 256  # width of the two hidden layers
+    epochs: int = 40  # passes over the training examples
+    batch: int = 512  # examples per step
+    lr: float = 2e-3  # Adam learning rate (cosine to zero)
+    weight_decay: float = 1e-4  # AdamW weight decay
+    max_gain: float = 3.0  # |log gain| is capped here (a factor of 20)
+    seed: int = 0  # initialisation and shuffling
+
+
+class LevelNet(nn.Module):
+    """Standardised features -> (2, nf, nt) log gains, capped at ``max_gain``."""
+
+    def __init__(self, in_dim: int, grid: CellGrid, config: LevelConfig) -> None:
+        super().__init__()
+        nf, nt = grid.shape
+        self.grid, self.config, self.in_dim = grid, config, in_dim
+        self.register_buffer("mu", torch.zeros(in_dim))
+        self.register_buffer("sd", torch.ones(in_dim))
+        h = config.hidden
+        self.net = nn.Sequential(nn.Linear(in_dim, h), nn.SiLU(), nn.Linear(h, h), nn.SiLU(),
+                                 nn.Linear(h, 2 * nf * nt))
+        nn.init.zeros_(self.net[-1].weight)
+        nn.init.zeros_(self.net[-1].bias)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, D) -> (B, 2, nf, nt)
+        nf, nt = self.grid.shape
+        g = self.net((x - self.mu) / self.sd)
+        g = self.config.max_gain * torch.tanh(g / self.config.max_gain)
+        return g.view(-1, 2, nf, nt)
+
+    def save(self, path: str | Path, meta: dict[str, object]) -> Path:
+        from activerir.io import atomic_path
+
+        payload = {"format_version": LEVEL_FORMAT_VERSION, "kind": "level-corrector",
+                   "in_dim": self.in_dim, "grid": asdict(self.grid),
+                   "config": asdict(self.config), "state": self.state_dict(), "meta": meta}
+        with atomic_path(path, suffix=".pt") as tmp:
+            torch.save(payload, tmp)
+        return Path(path)
+
+    @classmethod
+    def load(cls, path: str | Path) -> tuple[LevelNet, dict[str, object]]:
+        p = torch.load(path, map_location="cpu", weights_only=False)
+        if not isinstance(p, dict) or p.get("kind") != "level-corrector":
+            raise ValueError(f"{path}: not a level-corrector checkpoint")
+        if p.get("format_version") != LEVEL_FORMAT_VERSION:
+            raise ValueError(f"{path}: level-corrector format {p.get('format_version')}, "
+                             f"expected {LEVEL_FORMAT_VERSION}; refit it")
+        g = p["grid"]
+        net = cls(p["in_dim"], CellGrid(tuple(g["t_edges"]), tuple(g["f_edges"])),
+                  LevelConfig(**p["config"]))
+        net.load_state_dict(p["state"])
+        return net.eval(), p["meta"]
+
+
+def default_level() -> Path | None:
+    """The committed level corrector (over the committed FS-RIR), or None."""
+    from activerir.models.pretrained import ASSETS
+
+    path = ASSETS / LEVEL_WEIGHTS_NAME
+    return path if path.exists() else None
+
+
+def is_level(path: str | Path) -> bool:
+    """True if ``path`` is a level-corrector checkpoint (not an FS-RIR one)."""
+    p = Path(path)
+    if not p.is_file():
+        return False
+    try:
+        payload = torch.load(p, map_location="cpu", weights_only=False)
+    except Exception:  # not a torch file: the caller's FS-RIR loader names what is wrong
+        return False
+    return isinstance(payload, dict) and payload.get("kind") == "level-corrector"
+
+
+def fit_level_net(x: np.ndarray, y: np.ndarray, w: np.ndarray, grid: CellGrid,
+                  config: LevelConfig = LevelConfig(), progress: bool = False) -> LevelNet:
+    """Fit on features ``x`` (N, D), target log ratios ``y`` (N, 2, nf, nt) and per-cell
+    weights ``w`` (same shape as y: how much each cell's level weighs in the STFT L1)."""
+    torch.manual_seed(config.seed)
+    net = LevelNet(x.shape[1], grid, config)
+    xt, yt, wt = (torch.as_tensor(a, dtype=torch.float32) for a in (x, y, w))
+    net.mu.copy_(xt.mean(0))
+    net.sd.copy_(xt.std(0).clamp_min(1e-3))
+    opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    steps = config.epochs * max(1, len(xt) // config.batch)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    gen = torch.Generator().manual_seed(config.seed)
+    from tqdm import tqdm
+
+    for _ in tqdm(range(config.epochs), desc="fit level", unit="epoch", disable=not progress):
+        perm = torch.randperm(len(xt), generator=gen)
+        for i in range(0, len(xt) - config.batch + 1, config.batch):
+            b = perm[i:i + config.batch]
+            loss = (wt[b] * (net(xt[b]) - yt[b]) ** 2).sum() / wt[b].sum()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+    return net.eval()
+
+
+class LevelCorrectedModel:
+    """``base`` with its predictions scaled by a :class:`LevelNet`'s gains per query."""
+
+    def __init__(self, base: AcousticModel, net: LevelNet) -> None:
+        self.base, self.net = base, net
+        self.spec_profile = base.spec_profile
+        self.grid = net.grid
+
+    def gains(self, context: Context, queries: Queries, base: np.ndarray) -> np.ndarray:
+        """(K, 2, nf, nt) log gains for the base prediction ``base``."""
+        x = level_features(self.grid, context, queries, self.grid.levels(base))
+        with torch.no_grad():
+            return self.net(torch.from_numpy(x)).numpy()
+
+    def predict(self, context: Context, queries: Queries) -> np.ndarray:
+        base = np.asarray(self.base.predict(context, queries), np.float32)
+        g = self.gains(context, queries, base)
+        return (base * np.exp(self.grid.expand(g))).astype(np.float32)
+
+    def __getattr__(self, name: str):  # bounds, check_compatible, ... of the base model
+        if name in ("base", "net", "grid", "spec_profile"):
+            raise AttributeError(name)
+        if name in ("view_errors", "errors_many"):  # would bypass the gains
+            raise AttributeError(name)
+        return getattr(self.base, name)

@@ -1,0 +1,128 @@
+"""``activerir fit-level``: fit the level corrector (:mod:`activerir.models.level`) on a split.
+
+Examples are drawn per training scene: uniformly random contexts of several sizes (1 to 80
+samples), and for each the base renderer's prediction on a subset of the scene's training
+pool (single renders) and on its evaluation queries (the low-noise ground truth). The target
+is the log ratio of each cell's true level to the predicted one; cells weigh by their share
+of the STFT L1 (their magnitude mass). Its weighted error on the validation split (``--val-split``),
+uncorrected and corrected, is printed and kept beside the weights; ``activerir eval-headroom
+--level PATH`` scores the corrected renderer by frame band.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from activerir.acoustics.spectrogram import stft_mag
+from activerir.data.acoustic_model import AcousticModel, Queries
+from activerir.data.contexts import context_from_indices, echo_mags
+from activerir.data.scene_data import SceneData
+from activerir.models.level import (
+    CellGrid,
+    LevelConfig,
+    fit_level_net,
+    level_features,
+)
+
+
+@dataclass(frozen=True)
+class FitLevelArgs:
+    """activerir fit-level"""
+
+    model: str = "default"  # base renderer: default (the committed FS-RIR) or a .pt
+    split: str = "train"  # split the corrector is fitted on
+    val_split: str = "val"  # split it is scored on (by frame band) and chosen on
+    profile: str = "cpu"  # dataset profile
+    root: str = "data"  # dataset root
+    num_scenes: int | None = None  # only the first N scenes of the fitting split
+    val_scenes: int | None = None  # only the first N scenes of the validation split
+    contexts_per_scene: int = 12  # random contexts per fitting scene
+    sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80)  # context sizes, in turn
+    pool_queries: int = 200  # training-pool queries per context (single renders)
+    hidden: int = 256  # the MLP's width
+    epochs: int = 40  # passes over the examples
+    seed: int = 0  # contexts, query subsets, initialisation
+    out: str = "runs/level/level.pt"  # the fitted corrector (a JSON report beside it)
+    progress: bool = True  # show progress bars
+
+
+def _cell_weights(grid: CellGrid, gt_levels: np.ndarray) -> np.ndarray:
+    area = np.outer(np.diff(grid.f_edges), np.diff(grid.t_edges)).astype(np.float32)
+    mass = np.exp(gt_levels) * area  # (..., nf, nt) summed magnitude per cell
+    return mass / mass.sum(axis=(-3, -2, -1), keepdims=True)
+
+
+def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
+                   a: FitLevelArgs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(x, y, w) of one scene: features, target log ratios and cell weights."""
+    echo_mag = echo_mags(d)
+    pool_lv = grid.levels(stft_mag(d.pool_wave.astype(np.float32), d.spec_profile).numpy())
+    eval_lv = grid.levels(d.eval_clean.mean)
+    rng = np.random.default_rng([a.seed, 17, si])  # not the evaluation's context draws
+    n = d.num_nodes * 4
+    xs, ys, ws = [], [], []
+    for r in range(a.contexts_per_scene):
+        size = min(a.sizes[r % len(a.sizes)], n)
+        ctx = context_from_indices(d, rng.choice(n, size=size, replace=False), echo_mag)
+        rows = rng.choice(len(d.pool_src), size=min(a.pool_queries, len(d.pool_src)),
+                          replace=False)
+        q = Queries(np.concatenate([d.pool_src[rows], d.eval_src]),
+                    np.concatenate([d.pool_rcv[rows], d.eval_rcv]))
+        gt = np.concatenate([pool_lv[rows], eval_lv])
+        pred_lv = grid.levels(np.asarray(base.predict(ctx, q), np.float32))
+        xs.append(level_features(grid, ctx, q, pred_lv))
+        ys.append(gt - pred_lv)
+        ws.append(_cell_weights(grid, gt))
+    return np.concatenate(xs), np.concatenate(ys), np.concatenate(ws)
+
+
+def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
+    from tqdm import tqdm
+
+    from activerir.data.build import load_split
+    from activerir.models.acoustic import acoustic_model_from_spec
+
+    t0 = time.perf_counter()
+    scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
+    prof = scenes[0].spec_profile
+    base = acoustic_model_from_spec(a.model, prof)
+    grid = CellGrid.for_profile(prof)
+    parts = [scene_examples(d, si, base, grid, a)
+             for si, d in enumerate(tqdm(scenes, desc="level examples", unit="scene",
+                                         disable=not a.progress))]
+    x, y, w = (np.concatenate(p) for p in zip(*parts, strict=True))
+    t_data = time.perf_counter() - t0
+    cfg = LevelConfig(hidden=a.hidden, epochs=a.epochs, seed=a.seed)
+    net = fit_level_net(x, y, w, grid, cfg, progress=a.progress)
+    t_fit = time.perf_counter() - t0 - t_data
+    val = load_split(a.val_split, a.profile, a.root, a.val_scenes)
+    vx, vy, vw = (np.concatenate(p) for p in zip(
+        *[scene_examples(d, 1000 + si, base, grid, a) for si, d in enumerate(val)], strict=True))
+    with torch.no_grad():
+        g = net(torch.from_numpy(vx)).numpy()
+    wsum = vw.sum()
+    report = {
+        "args": asdict(a), "examples": len(x), "features": x.shape[1],
+        "grid": asdict(grid), "seconds": {"examples": t_data, "fit": t_fit},
+        "val": {"scenes": len(val), "examples": len(vx),
+                "weighted_mse_uncorrected": float((vw * vy ** 2).sum() / wsum),
+                "weighted_mse_corrected": float((vw * (g - vy) ** 2).sum() / wsum)},
+    }
+    net.save(a.out, {"base": a.model, "split": a.split, "scenes": len(scenes),
+                     "report": {k: v for k, v in report.items() if k != "args"}})
+    from activerir.io import write_json_atomic
+
+    write_json_atomic(Path(a.out).with_suffix(".json"), report)
+    return report
+
+
+def cmd_fit_level(a: FitLevelArgs) -> int:
+    report = run_fit_level(a)
+    print(json.dumps(report["val"]))
+    return 0
