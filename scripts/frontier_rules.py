@@ -1,5 +1,5 @@
 """By-hand sampling rules on frontier's motions, from the agent's own pose readings (the
-exploration behind the spread schedule; BENCHMARKS.md, session 10). Each RULE is MODE:D:
+exploration behind the spread schedule; CHANGELOG.md, 0.1.0). Each RULE is MODE:D:
 
 - ``A:_``: the uniform schedule (a sample every T / N steps), postponed until the agent stands
   at least 0.75 m from every earlier sample; the rest spent in the last steps;

@@ -1,4 +1,4 @@
-"""How far below one engine render can a predictor get on our scenes? (issue 8, session 11)
+"""How far below one engine render can a predictor get on our scenes? (issue 8)
 
 Per test scene, against the low-noise ground truth of the 60 evaluation queries, the STFT L1
 (1e-3) of predictors that the headroom targets can be read against, split by frame range

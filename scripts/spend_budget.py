@@ -1,7 +1,7 @@
 """The committed policy with a "spend the budget" rule at act time: when the samples left are
-at least the steps left, the action's sample bit is set. A lever measured by hand (BENCHMARKS.md,
-session 9), on the 96 seeded test episodes of results/table2_test.json, paired against its
-agents (normal-approximation 95% CIs); the last line is one JSON object.
+at least the steps left, the action's sample bit is set. A lever measured by hand and dropped
+(CHANGELOG.md, 0.1.0), on the 96 seeded test episodes of results/table2_test.json, paired
+against its agents (normal-approximation 95% CIs); the last line is one JSON object.
 
     .venv/bin/python scripts/spend_budget.py
 """
