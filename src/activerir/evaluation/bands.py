@@ -13,6 +13,7 @@ ear height crosses no surface.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 
 import numpy as np
 
@@ -27,6 +28,7 @@ from activerir.data.contexts import (
     single_render_targets,
 )
 from activerir.data.scene_data import SceneData
+from activerir.scenes.scene import Scene
 
 TIME_EDGES_MS = (0.0, 15.5, 31.0, 62.0, 124.0, 248.0)
 EAR_HEIGHT = 1.5
@@ -52,36 +54,38 @@ def band_shares(pred: np.ndarray, gt: np.ndarray, edges: tuple[int, ...]) -> np.
     return np.add.reduceat(err, edges[:-1], axis=1) / t
 
 
-def line_of_sight(d: SceneData, scene_root: str | None) -> np.ndarray | None:
-    """(K,) bool per evaluation query: source and receiver see each other at ear height.
-    None when the scene file is not found under ``scene_root``."""
-    if scene_root is None:
-        return None
-    from pathlib import Path
-
-    from activerir.scenes.scene import Scene
-
-    path = (Path(scene_root) / d.scene_id).with_suffix(".npz")
-    if not path.exists():
-        return None
-    scene = Scene.load(path)
+def in_sight(scene: Scene, src: np.ndarray, rcv: np.ndarray,
+             height: float = EAR_HEIGHT) -> np.ndarray:
+    """(K,) bool: the segment from each source (K, 2+) to its receiver (K, 2+) at ``height``
+    crosses no surface of ``scene``."""
     import trimesh
 
     mesh = trimesh.Trimesh(scene.vertices, scene.faces, process=False)
-    a = np.column_stack([d.eval_src, np.full(len(d.eval_src), EAR_HEIGHT)])
-    b = np.column_stack([d.eval_rcv[:, :2], np.full(len(d.eval_rcv), EAR_HEIGHT)])
+    a = np.column_stack([np.asarray(src)[:, :2], np.full(len(src), height)])
+    b = np.column_stack([np.asarray(rcv)[:, :2], np.full(len(rcv), height)])
     seg = b - a
     length = np.linalg.norm(seg, axis=1)
     visible = np.ones(len(a), bool)
-    far = length > 1e-6
+    far = np.flatnonzero(length > 1e-6)
+    if len(far) == 0:
+        return visible
     dirs = seg[far] / length[far, None]
     loc, ray, _ = mesh.ray.intersects_location(a[far], dirs, multiple_hits=False)
-    hit = np.zeros(int(far.sum()), bool)
     if len(ray):
         dist = np.linalg.norm(loc - a[far][ray], axis=1)
-        hit[ray[dist < length[far][ray] - 1e-3]] = True
-    visible[np.flatnonzero(far)] = ~hit
+        visible[far[ray[dist < length[far][ray] - 1e-3]]] = False
     return visible
+
+
+def line_of_sight(d: SceneData, scene_root: str | None) -> np.ndarray | None:
+    """(K,) :func:`in_sight` of each evaluation query of ``d``, from the scene file the build
+    saved under ``scene_root``; None when there is none."""
+    if scene_root is None:
+        return None
+    path = (Path(scene_root) / d.scene_id).with_suffix(".npz")
+    if not path.exists():
+        return None
+    return in_sight(Scene.load(path), d.eval_src, d.eval_rcv)
 
 
 def band_report(scenes: list[SceneData], models: dict[str, AcousticModel],

@@ -222,7 +222,10 @@ def fit_level_net(x: np.ndarray, y: np.ndarray, w: np.ndarray, grid: CellGrid,
     net = LevelNet(x.shape[1], grid, config)
     xt, yt, wt = (torch.as_tensor(a, dtype=torch.float32) for a in (x, y, w))
     net.mu.copy_(xt.mean(0))
-    net.sd.copy_(xt.std(0).clamp_min(1e-3))
+    sd = xt.std(0)
+    # a feature constant in the examples (one context size, say) is left unscaled, so that a
+    # new value at inference is not blown up by a near-zero spread
+    net.sd.copy_(torch.where(sd < 1e-3, torch.ones_like(sd), sd))
     opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
     steps = config.epochs * max(1, len(xt) // config.batch)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)

@@ -35,7 +35,7 @@ from activerir.models.level import (
 class FitLevelArgs:
     """activerir fit-level"""
 
-    model: str = "default"  # base renderer: default (the committed FS-RIR) or a .pt
+    model: str = "fsrir"  # base renderer: fsrir (the committed FS-RIR alone) or an FS-RIR .pt
     split: str = "train"  # split the corrector is fitted on
     val_split: str = "val"  # split it is scored on (by frame band) and chosen on
     profile: str = "cpu"  # dataset profile
@@ -43,7 +43,7 @@ class FitLevelArgs:
     num_scenes: int | None = None  # only the first N scenes of the fitting split
     val_scenes: int | None = None  # only the first N scenes of the validation split
     contexts_per_scene: int = 12  # random contexts per fitting scene
-    sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80)  # context sizes, in turn
+    sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80, 200)  # context sizes, in turn
     pool_queries: int = 200  # training-pool queries per context (single renders)
     hidden: int = 256  # the MLP's width
     epochs: int = 40  # passes over the examples

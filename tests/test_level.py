@@ -1,0 +1,138 @@
+"""The level corrector (per-query cell gains over a renderer) and the error by frame band."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from activerir.data.acoustic_model import Queries
+from activerir.data.contexts import context_from_indices, echo_mags, eval_queries
+from activerir.evaluation.bands import band_shares, frame_edges, in_sight
+from activerir.models.baselines import MeanEchoModel
+from activerir.models.level import (
+    CellGrid,
+    LevelConfig,
+    LevelCorrectedModel,
+    LevelNet,
+    fit_level_net,
+    is_level,
+    level_features,
+)
+from activerir.scenes.materials import label_index
+from activerir.scenes.scene import Scene, box_faces, shoebox
+
+
+@pytest.fixture(scope="module")
+def scene(tiny_data):
+    d = tiny_data["train"][0]
+    return d, echo_mags(d)
+
+
+def test_cell_grid_of_the_cpu_profile() -> None:
+    g = CellGrid.for_profile("cpu")
+    # 7.75 ms frames: 15.5, 31, 62, 124, 248 ms are frames 2, 4, 8, 16, 32 (of 65)
+    assert g.t_edges == (0, 2, 4, 8, 16, 32, 65)
+    assert g.f_edges == (0, 8, 24, 64, 128)  # 500, 1500, 4000 Hz at 62.7 Hz a bin
+    assert frame_edges("cpu") == g.t_edges
+    mag = np.full((3, 2, 128, 65), 0.25, np.float32)
+    assert np.allclose(g.levels(mag), np.log(0.25), atol=1e-4)
+    cells = np.arange(g.shape[0] * g.shape[1], dtype=np.float32).reshape(g.shape)
+    full = g.expand(cells)
+    assert full.shape == (128, 65) and full[10, 3] == cells[1, 1] and full[127, 64] == cells[-1, -1]
+
+
+def test_band_shares_add_up_to_the_stft_l1() -> None:
+    rng = np.random.default_rng(0)
+    pred, gt = rng.random((4, 2, 128, 65)), rng.random((4, 2, 128, 65))
+    shares = band_shares(pred, gt, frame_edges("cpu"))
+    assert shares.shape == (4, 6)
+    assert np.allclose(shares.sum(1), np.abs(pred - gt).mean(axis=(1, 2, 3)))
+
+
+def test_in_sight_is_blocked_by_a_wall_and_not_by_the_room() -> None:
+    room = shoebox((6.0, 4.0, 3.0))
+    v, f = box_faces(np.array([2.9, 0.0, 0.0]), np.array([3.1, 3.0, 3.0]))  # a wall, door at y>3
+    wall = Scene(name="room+wall", vertices=np.concatenate([room.vertices, v]),
+                 faces=np.concatenate([room.faces, f + len(room.vertices)]),
+                 face_label=np.concatenate([room.face_label,
+                                            np.full(len(f), label_index("wall"))]),
+                 face_material=np.concatenate([room.face_material,
+                                               np.full(len(f), room.face_material[0])]),
+                 materials=room.materials)
+    src = np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 3.5], [4.0, 2.0]])
+    rcv = np.array([[5.0, 1.0], [1.0, 2.5], [5.0, 3.5], [4.0, 2.0]])
+    # across the wall; same side; through the door gap; the same point
+    assert in_sight(wall, src, rcv).tolist() == [False, True, True, True]
+    assert in_sight(room, src, rcv).all()
+
+
+def _examples(d, mags, base, grid, gain: float, reps: int = 8):
+    rng = np.random.default_rng(0)
+    n = d.num_nodes * 4
+    xs, ys, ctxs = [], [], []
+    late = np.zeros((2, *grid.shape), np.float32)
+    late[..., 2:] = gain  # frame bands from 31 ms on
+    for _ in range(reps):
+        ctx = context_from_indices(d, rng.choice(n, size=int(rng.integers(5, 15)),
+                                                 replace=False), mags)
+        q = eval_queries(d)
+        ctxs.append(ctx)
+        pred = np.asarray(base.predict(ctx, q), np.float32)
+        xs.append(level_features(grid, ctx, q, grid.levels(pred)))
+        ys.append(np.broadcast_to(late, (len(q), *late.shape)))
+    x, y = np.concatenate(xs), np.concatenate(ys)
+    return x, y, np.ones_like(y), ctxs
+
+
+def test_corrector_starts_as_the_base_and_learns_a_known_gain(scene, tmp_path) -> None:
+    d, mags = scene
+    base = MeanEchoModel(spec_profile=d.spec_profile)
+    grid = CellGrid.for_profile(d.spec_profile)
+    q = eval_queries(d)
+    x, y, w, contexts = _examples(d, mags, base, grid, gain=0.7)
+    ctx = contexts[0]
+    untrained = LevelCorrectedModel(base, LevelNet(x.shape[1], grid, LevelConfig()))
+    assert np.allclose(untrained.predict(ctx, q), base.predict(ctx, q))  # zero-initialised
+    net = fit_level_net(x, y, w, grid, LevelConfig(epochs=60, batch=32, hidden=32))
+    model = LevelCorrectedModel(base, net)
+    ratio = model.predict(ctx, q) / base.predict(ctx, q)
+    assert np.allclose(ratio[..., 4:], np.exp(0.7), rtol=0.1)  # frames from 31 ms: scaled
+    assert np.allclose(ratio[..., :4], 1.0, atol=0.1)  # the first 31 ms: left alone
+    path = net.save(tmp_path / "level.pt", {"base": "fsrir"})
+    assert is_level(path)
+    again, meta = LevelNet.load(path)
+    assert meta == {"base": "fsrir"}
+    assert np.array_equal(LevelCorrectedModel(base, again).predict(ctx, q), model.predict(ctx, q))
+
+
+def test_level_features_read_the_depth_views(scene) -> None:
+    """What the context's views saw of a query's path enters the features (and so the gains):
+    blank the depth frames and the sight features change, the acoustic ones do not."""
+    d, mags = scene
+    grid = CellGrid.for_profile(d.spec_profile)
+    ctx = context_from_indices(d, np.arange(0, 60, 5), mags)
+    q = Queries(d.eval_src[:20], d.eval_rcv[:20])
+    lv = np.zeros((20, 2, *grid.shape), np.float32)
+    a = level_features(grid, ctx, q, lv)
+    blind = context_from_indices(d, np.arange(0, 60, 5), mags)
+    blind.depth[:] = 0.0  # every pixel a miss
+    b = level_features(grid, blind, q, lv)
+    changed = np.flatnonzero(np.abs(a - b).max(0) > 1e-6)
+    assert len(changed) > 0
+    n_acoustic = lv[0].size + 5 * grid.shape[0] * grid.shape[1] + 4
+    assert changed.min() >= n_acoustic  # only the sight block moved
+
+
+def test_bad_corrector_files_are_refused(tmp_path, scene) -> None:
+    from activerir.models.acoustic import acoustic_model_from_spec
+
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a checkpoint")
+    assert not is_level(bad) and not is_level(tmp_path / "missing.pt")
+    with pytest.raises(ValueError, match="no such renderer"):
+        acoustic_model_from_spec(str(tmp_path / "missing.pt"), "cpu")
+    other = tmp_path / "other.pt"
+    torch.save({"kind": "something-else"}, other)
+    with pytest.raises(ValueError, match="not a level-corrector"):
+        LevelNet.load(other)
