@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from pathlib import Path
 
 from activerir.evaluation.agents_eval import EvalAgentsArgs, cmd_eval_agents
 from activerir.evaluation.headroom import HeadroomArgs, cmd_eval_headroom
@@ -50,7 +51,8 @@ def cmd_eval_renderer(a: EvalRendererArgs) -> int:
     scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
     settings = EvalSettings(context_sizes=a.context_sizes,
                             contexts_per_scene=a.contexts_per_scene, seed=a.seed,
-                            waveform_metrics=a.waveform_metrics)
+                            waveform_metrics=a.waveform_metrics,
+                            scene_root=str(Path(a.root) / a.profile / "scenes"))
     reports = []
     for spec in (a.model, *a.compare):
         name, factory = model_factory(spec, scenes[0].spec_profile, a.naf_preset, a.naf_steps)

@@ -102,6 +102,7 @@ class EvalSettings:
     contexts_per_scene: int = 3
     seed: int = 0
     waveform_metrics: bool = True
+    scene_root: str | None = None  # saved scenes, for line of sight (evaluation only)
 
 
 def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSettings,
@@ -116,6 +117,13 @@ def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSetti
     residuals = {d.scene_id: float(d.eval_clean.residual().mean()) for d in scenes}
     floor_metrics = ({d.scene_id: noise_floor_metrics(d) for d in scenes}
                      if settings.waveform_metrics else {})
+    from activerir.evaluation.bands import band_names, band_shares, frame_edges, line_of_sight
+
+    edges = frame_edges(scenes[0].spec_profile)
+    bands: dict[int, list[np.ndarray]] = {}
+    single_bands = {d.scene_id: band_shares(single_render_targets(d), eval_targets(d), edges)
+                    for d in scenes}
+    sight = {d.scene_id: line_of_sight(d, settings.scene_root) for d in scenes}
     total = len(scenes) * len(settings.context_sizes) * settings.contexts_per_scene
     bar = tqdm(total=total, desc=f"eval {name}", disable=not progress)
     t0 = time.perf_counter()
@@ -129,7 +137,11 @@ def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSetti
                 idx = random_context_indices(d, size, settings.seed, si, r)
                 ctx = context_from_indices(d, idx, echo_mag)
                 model = factory(d, ctx)
-                errs = score(model.predict(ctx, q), d, settings.waveform_metrics)
+                pred = model.predict(ctx, q)
+                errs = score(pred, d, settings.waveform_metrics)
+                bands.setdefault(size, []).append(band_shares(pred, eval_targets(d), edges))
+                if sight[d.scene_id] is not None:
+                    vals.setdefault("line_of_sight", []).extend(sight[d.scene_id].tolist())
                 for k, v in errs.items():
                     vals.setdefault(k, []).extend(np.asarray(v, dtype=float).tolist())
                 scene_l1.append(float(errs["stft_l1"].mean()))
@@ -147,6 +159,19 @@ def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSetti
                 ok = np.isfinite(v)  # RT60 fails on a prediction with no decay to fit
                 row[k] = float(v[ok].mean()) if ok.any() else float("nan")
                 row[k.rsplit("_", 1)[0] + "_valid"] = float(ok.mean())
+        b = np.concatenate(bands[size])  # (queries x draws, bands)
+        one = np.concatenate([np.tile(single_bands[d.scene_id], (settings.contexts_per_scene, 1))
+                              for d in scenes])
+        row["bands"] = dict(zip(band_names(edges), b.mean(0).tolist(), strict=True))
+        row["band_ratio_to_single"] = dict(zip(band_names(edges),
+                                               (b.mean(0) / one.mean(0)).tolist(), strict=True))
+        row["ratio_to_single"] = float(b.sum(1).mean() / one.sum(1).mean())
+        if "line_of_sight" in vals and len(vals["line_of_sight"]) == len(l1):
+            los = np.asarray(vals["line_of_sight"], bool)
+            for g, m in (("line_of_sight", los), ("occluded", ~los)):
+                row[f"stft_l1_{g}"] = float(l1[m].mean()) if m.any() else float("nan")
+                row[f"ratio_to_single_{g}"] = float(b[m].sum(1).mean() / one[m].sum(1).mean()) \
+                    if m.any() else float("nan")
         rows.append(row)
     return {
         "model": name, "scenes": [d.scene_id for d in scenes],
@@ -190,6 +215,28 @@ def markdown_table(reports: list[dict[str, object]]) -> str:
         lines.append(f"engine noise floor of the other metrics (a second render scored as a "
                      f"prediction): RT60 {fm['rt60_error_s']:.3f} s, DRR "
                      f"{fm['drr_error_db']:.2f} dB, C50 {fm['c50_error_db']:.2f} dB")
+    return "\n".join(lines) + "\n\n" + band_table(reports)
+
+
+def band_table(reports: list[dict[str, object]]) -> str:
+    """Where the error lives: per (model, context size), STFT L1 over one engine render's in
+    all, for line-of-sight and occluded pairs, and each frame band's share over one render's."""
+    rows = [r for rep in reports for r in rep["rows"]]  # type: ignore[union-attr]
+    if not rows or "bands" not in rows[0]:
+        return ""
+    names = list(rows[0]["bands"])
+    head = ("| model | context | / one render | line of sight | occluded | "
+            + " | ".join(names) + " |")
+    lines = ["Error over one engine render's (below 1: better than rendering once more), "
+             "in all, by pair and by frame band (each band's share of the STFT L1):", "",
+             head, "|" + "---|" * (head.count("|") - 1)]
+    for rep in reports:
+        for r in rep["rows"]:  # type: ignore[union-attr]
+            los = r.get("ratio_to_single_line_of_sight", float("nan"))
+            occ = r.get("ratio_to_single_occluded", float("nan"))
+            bands = " | ".join(f"{v:.2f}" for v in r["band_ratio_to_single"].values())
+            lines.append(f"| {rep['model']} | {r['context_size']} | {r['ratio_to_single']:.3f} "
+                         f"| {los:.3f} | {occ:.3f} | {bands} |")
     return "\n".join(lines)
 
 
@@ -251,19 +298,25 @@ def model_factory(spec: str, data_profile_spec: str, naf_preset: str = "cpu",
             return fit_naf(c.poses[:, :2], c.poses, c.echo_mag, bounds, cfg, steps=naf_steps)
 
         return f"NAF ({'dense pool' if spec == 'naf-dense' else 'context echoes'})", naf
-    from activerir.models.pretrained import resolve_weights
+    from activerir.models.acoustic import acoustic_model_from_spec
+    from activerir.models.level import LevelCorrectedModel
 
-    path = resolve_weights(spec)
-    if path is None and spec == "default":
-        raise SystemExit("--model default: this checkout has no committed weights; train "
-                         "with activerir train-renderer and publish with "
-                         "activerir publish-weights")
-    if path is None:
-        raise SystemExit(f"--model {spec!r}: no such checkpoint; give a .pt file or one of "
-                         f"{', '.join(BUILTIN_MODELS)}")
-    from activerir.models.acoustic import FSRIRModel
-
-    fs = FSRIRModel.load(path, spec_profile=data_profile_spec)  # as eval-agents and the reward
+    try:  # as eval-agents and the reward
+        model = acoustic_model_from_spec(spec, data_profile_spec)
+    except ValueError as exc:
+        raise SystemExit(f"{exc} (or one of {', '.join(BUILTIN_MODELS)})") from None
+    if isinstance(model, LevelCorrectedModel):
+        return f"FS-RIR + level ({Path(spec).stem if spec != 'default' else 'default'})", \
+            lambda d, c: model
+    path = resolve_weights_path(spec)
     # a run's best.pt / last.pt by its run folder, a published file by its own name
     name = path.parent.name if path.stem in ("best", "last") and path.parent.name else path.stem
-    return f"FS-RIR ({name})", lambda d, c: fs
+    return f"FS-RIR ({name})", lambda d, c: model
+
+
+def resolve_weights_path(spec: str) -> Path:
+    from activerir.models.pretrained import resolve_weights
+
+    path = resolve_weights("default" if spec == "fsrir" else spec)
+    assert path is not None  # acoustic_model_from_spec loaded it
+    return path
