@@ -268,7 +268,7 @@ def test_context_of_another_renderer_is_refused(explored: Path, tmp_path: Path) 
         activerir.load_context(paper)
     msg = render_error(["--context", explored, "--renderer", tmp_path / "none.pt",
                         "--source=0.5,1.5", "--receiver=4.5,2.5,0", "--out", tmp_path / "x.wav"])
-    assert "no such FS-RIR checkpoint" in msg
+    assert "no such renderer" in msg and "none.pt" in msg
 
 
 def test_queries_outside_the_scene_or_inside_an_object_are_refused(room, explored: Path,

@@ -393,35 +393,54 @@ class NAFContextModel:
         return self.fit(context).predict(context, queries)
 
 
+def resolve_renderer(spec: str) -> Path | None:
+    """The file a renderer spec names, or None if there is none: ``default`` is the committed
+    renderer (the level corrector over the committed FS-RIR when one is committed, else that
+    FS-RIR), ``fsrir`` the committed FS-RIR alone, anything else a path."""
+    from activerir.models.level import default_level
+    from activerir.models.pretrained import resolve_weights
+
+    if spec == "default" and default_level() is not None:
+        return default_level()
+    return resolve_weights("default" if spec == "fsrir" else spec)
+
+
+def load_renderer(path: str | Path, spec_profile: str | None = None,
+                  bounds: Bounds | None = None) -> AcousticModel:
+    """An FS-RIR checkpoint, or a level corrector over the base renderer its file names."""
+    from activerir.models.level import LevelCorrectedModel, LevelNet, is_level
+
+    if is_level(path):
+        net, meta = LevelNet.load(path)
+        base_spec = str(meta.get("base", "fsrir"))
+        base_path = resolve_renderer(base_spec)
+        if base_path is None or is_level(base_path):
+            raise ValueError(f"{path}: its base renderer {base_spec!r} is not an FS-RIR "
+                             "checkpoint this checkout has")
+        return LevelCorrectedModel(FSRIRModel.load(base_path, spec_profile=spec_profile,
+                                                   bounds=bounds), net)
+    return FSRIRModel.load(path, spec_profile=spec_profile, bounds=bounds)
+
+
 def acoustic_model_from_spec(spec: str, spec_profile: str) -> AcousticModel:
     """The acoustic model a command line names: ``nearest`` (the nearest-echo model),
-    ``default`` (the committed renderer: the committed FS-RIR, level-corrected when a level
-    corrector is committed), ``fsrir`` (the committed FS-RIR alone), an FS-RIR checkpoint path
-    or a level-corrector path (:mod:`activerir.models.level`, over the base it names);
-    ValueError otherwise."""
+    ``default`` (the committed renderer), ``fsrir`` (the committed FS-RIR alone), an FS-RIR
+    checkpoint or a level corrector (:mod:`activerir.models.level`) path; ValueError
+    otherwise."""
     if spec == "nearest":
         from activerir.env.models import NearestEchoModel
 
         return NearestEchoModel(spec_profile=spec_profile)
-    from activerir.models.level import LevelCorrectedModel, LevelNet, default_level, is_level
-
-    if spec == "default" and default_level() is not None:
-        spec = str(default_level())
-    if spec not in ("default", "fsrir") and is_level(spec):
-        net, meta = LevelNet.load(spec)
-        base = acoustic_model_from_spec(str(meta.get("base", "fsrir")), spec_profile)
-        return LevelCorrectedModel(base, net)
-    from activerir.models.pretrained import resolve_weights
-
-    path = resolve_weights("default" if spec == "fsrir" else spec)
+    path = resolve_renderer(spec)
     if path is None:
         what = "this checkout has no committed FS-RIR weights" if spec in ("default", "fsrir") \
             else "no such renderer; expected nearest, default (the committed renderer), " \
             "fsrir (the committed FS-RIR alone) or a .pt file from activerir train-renderer " \
             "or fit-level"
         raise ValueError(f"--model {spec!r}: {what}")
-    return FSRIRModel.load(path, spec_profile=spec_profile)
+    return load_renderer(path, spec_profile)
 
 
 __all__ = ["FSRIRModel", "ViewErrors", "NAFContextModel", "MeanEchoModel",
-           "acoustic_model_from_spec", "scene_bounds", "check_inside"]
+           "acoustic_model_from_spec", "load_renderer", "resolve_renderer", "scene_bounds",
+           "check_inside"]

@@ -40,14 +40,15 @@ class RendererInfo:
 
     @classmethod
     def resolve(cls, spec: str, spec_profile: str) -> RendererInfo:
-        """The renderer ``spec`` names (``default``: the committed FS-RIR, or a ``.pt``)."""
-        from activerir.models.pretrained import resolve_weights
+        """The renderer ``spec`` names (``default``: the committed renderer; ``fsrir``: the
+        committed FS-RIR alone; or a ``.pt`` of an FS-RIR or a level corrector)."""
+        from activerir.models.acoustic import resolve_renderer
 
-        path = resolve_weights(spec)
+        path = resolve_renderer(spec)
         if path is None:
-            raise ValueError(f"renderer {spec!r}: no such FS-RIR checkpoint; expected default "
-                             "(the committed weights) or a .pt file from activerir "
-                             "train-renderer")
+            raise ValueError(f"renderer {spec!r}: no such renderer; expected default "
+                             "(the committed renderer), fsrir (the committed FS-RIR alone) or "
+                             "a .pt file from activerir train-renderer or fit-level")
         return cls(spec=spec, path=str(Path(path).resolve()), digest=file_digest(path),
                    spec_profile=spec_profile)
 

@@ -118,7 +118,7 @@ def explore(cfg: ExploreConfig, out: str | Path, picture: bool = True,
     from activerir.data.profiles import get_data_profile
     from activerir.env.config import EnvConfig, RewardConfig
     from activerir.env.environment import ActiveAcousticSamplingEnv
-    from activerir.models.acoustic import FSRIRModel, scene_bounds
+    from activerir.models.acoustic import load_renderer, scene_bounds
     from activerir.scenes.resolve import resolve_scene
 
     say = log or (lambda _msg: None)
@@ -136,7 +136,7 @@ def explore(cfg: ExploreConfig, out: str | Path, picture: bool = True,
             "rendering its views and echoes now")
         data = build_on_the_spot(scene, cfg.profile)
     info = RendererInfo.resolve(cfg.renderer, data.spec_profile)
-    model = FSRIRModel.load(info.path, spec_profile=data.spec_profile,
+    model = load_renderer(info.path, spec_profile=data.spec_profile,
                             bounds=scene_bounds(data))
     env_cfg = EnvConfig(time_budget=cfg.time_budget, sample_budget=cfg.sample_budget,
                         reward=RewardConfig(acoustic=0.0, final=0.0))

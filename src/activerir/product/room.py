@@ -60,7 +60,7 @@ class RoomAcoustics:
 
     def __init__(self, explored: ExploredContext, renderer: str | None = None,
                  gl_iters: int = 100) -> None:
-        from activerir.models.acoustic import FSRIRModel
+        from activerir.models.acoustic import load_renderer
 
         self.explored = explored
         self.meta = explored.meta
@@ -84,7 +84,7 @@ class RoomAcoustics:
                              f"{recorded.spec_profile!r} vs data {self.spec_profile!r}")
         self.renderer = info
         # the checkpoint's own profile must be the context's: ValueError naming both
-        self.model = FSRIRModel.load(info.path, spec_profile=self.spec_profile)
+        self.model = load_renderer(info.path, spec_profile=self.spec_profile)
         self.gl_iters = gl_iters
         self._scene: Scene | None = None
 
