@@ -13,10 +13,14 @@ import re
 import sys
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from activerir.cliargs import add_dataclass_args, from_args
 from activerir.data.profiles import BuildConfig
 from activerir.io import to_jsonable
+
+if TYPE_CHECKING:
+    from activerir.scenes.scans.importer import ScanOptions
 
 #: build-data's --shard default: BuildConfig's (rank, world) as RANK/WORLD
 _SHARD = "/".join(map(str, BuildConfig.shard))
@@ -44,6 +48,10 @@ class ShowSceneArgs:
     profile: str = "cpu"  # dataset profile whose scenes are meant (tiny names differ)
     views: int = 4  # sample RGB-D views to show
     label_map: str | None = None  # JSON file, mesh category substring -> "label.material"
+    format: str | None = None  # scan format: scannet, mp3d, hm3d or replica (default: detected)
+    up: str | None = None  # the mesh's up axis, y or z (default: detected for a scan)
+    close: bool = False  # close an open scan: ceiling at the wall tops, walls raised, holes capped
+    close_height: float | None = None  # the ceiling height --close puts (default: the wall tops)
 
 
 @dataclass(frozen=True)
@@ -58,6 +66,10 @@ class RirArgs:
     rays: int | None = None  # indirect rays (default: the profile's)
     seconds: float = 1.0  # RIR length written
     label_map: str | None = None  # JSON file, mesh category substring -> "label.material"
+    format: str | None = None  # scan format: scannet, mp3d, hm3d or replica (default: detected)
+    up: str | None = None  # the mesh's up axis, y or z (default: detected for a scan)
+    close: bool = False  # close an open scan: ceiling at the wall tops, walls raised, holes capped
+    close_height: float | None = None  # the ceiling height --close puts (default: the wall tops)
 
 
 @dataclass(frozen=True)
@@ -102,16 +114,29 @@ def _user_errors(command: str) -> Iterator[None]:
         raise SystemExit(f"activerir {command}: error: {msg}") from exc
 
 
+def scan_options(a: ShowSceneArgs | RirArgs) -> ScanOptions:
+    """The scan import options of a command's arguments."""
+    from activerir.scenes.scans.importer import ScanOptions
+
+    return ScanOptions(format=a.format, up=a.up, close=a.close, close_height=a.close_height)
+
+
 def cmd_show_scene(a: ShowSceneArgs) -> int:
     from activerir.data.profiles import get_data_profile
     from activerir.scenes.resolve import resolve_scene
+    from activerir.scenes.scans.openness import open_message
     from activerir.vision.show import show_scene
 
     with _user_errors("show-scene"):
         tiny = get_data_profile(a.profile).tiny_scenes
-        scene = resolve_scene(a.scene, tiny=tiny, label_map=a.label_map)
+        scene = resolve_scene(a.scene, tiny=tiny, label_map=a.label_map, scan=scan_options(a))
         path = show_scene(scene, a.out, views=a.views)
     print(f"wrote {path}")
+    op = scene.meta.get("openness")
+    if op is not None:  # what an imported scan is missing, and whether it can be rendered
+        print(json.dumps({"openness": op, "closed_by": scene.meta.get("closed_by")}))
+        if not op["closed"]:
+            print(f"activerir show-scene: warning: {open_message(scene, op)}", file=sys.stderr)
     return 0
 
 
@@ -125,7 +150,8 @@ def cmd_rir(a: RirArgs) -> int:
                          f"got --source {a.source} --receiver {a.receiver}")
     with _user_errors("rir"):
         prof = get_data_profile(a.profile)
-        scene = resolve_scene(a.scene, tiny=prof.tiny_scenes, label_map=a.label_map)
+        scene = resolve_scene(a.scene, tiny=prof.tiny_scenes, label_map=a.label_map,
+                              scan=scan_options(a))
         path = render_rir_wav(scene, a.source, a.receiver, a.out,
                               rays=a.rays or prof.indirect_rays, seconds=a.seconds)
     print(f"wrote {path}")

@@ -88,6 +88,23 @@ def auralize(dry: np.ndarray, rir: np.ndarray) -> np.ndarray:
     return normalise(wet)
 
 
+def mix(drys: list[np.ndarray], rirs: np.ndarray) -> np.ndarray:
+    """Several sources heard at one listener: the sum over k of mono dry k (L_k,) convolved
+    with its binaural RIR ``rirs[k]`` (2, M), (2, max L_k + M - 1), not normalised (sound
+    adds linearly, so this is the sum of the single-source renders)."""
+    from scipy.signal import fftconvolve
+
+    h = np.asarray(rirs, dtype=np.float64)
+    if h.ndim != 3 or h.shape[1] != 2 or len(h) != len(drys) or not len(drys):
+        raise ValueError(f"mix needs one binaural RIR (2, M) per dry signal, got {len(drys)} "
+                         f"dry signals and RIRs of shape {h.shape}")
+    out = np.zeros((2, max(len(d) for d in drys) + h.shape[2] - 1))
+    for d, rir in zip(drys, h, strict=True):
+        wet = fftconvolve(np.asarray(d, np.float64)[None], rir, axes=1)
+        out[:, :wet.shape[1]] += wet
+    return out
+
+
 def normalise(x: np.ndarray, peak: float = PEAK) -> np.ndarray:
     """``x`` scaled so its largest absolute sample is ``peak``; ValueError if it is silent."""
     top = float(np.max(np.abs(x))) if x.size else 0.0

@@ -41,6 +41,7 @@ from typing import Any
 import numpy as np
 
 from activerir.scenes.materials import engine_category, engine_material_database
+from activerir.scenes.scans.openness import check_closed
 from activerir.scenes.scene import Scene
 from activerir.scenes.solids import enclosed_message, enclosing_faces
 
@@ -358,6 +359,7 @@ class AcousticSimulator:
                              f"{scene.name}'s vertical extent {self._lo[2]:g}..{self._hi[2]:g} m")
         if len(scene.faces) == 0:
             raise ValueError(f"scene {scene.name} has no faces: nothing to reflect sound")
+        check_closed(scene)  # an imported scan measured open leaks sound: refused, saying why
 
         used = np.unique(scene.face_material)
         categories = [engine_category(scene.materials[i]) for i in used]

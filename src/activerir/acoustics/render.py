@@ -55,6 +55,9 @@ def render_rir_wav(scene: Scene, source: tuple[float, ...], receiver: tuple[floa
                          f"angle in degrees")
     if not (np.isfinite(seconds) and seconds > 0):
         raise ValueError(f"seconds must be a positive duration, got {seconds}")
+    from activerir.scenes.scans.openness import check_closed
+
+    check_closed(scene)  # before the point checks: an open scan's floor has nothing above it
     cfg = EngineConfig(indirect_rays=rays,
                        length=int(round(seconds * SAMPLE_RATE)))
     check_navigable_point(scene, src, "source", cfg.ear_height)

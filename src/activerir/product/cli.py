@@ -25,10 +25,10 @@ class RenderArgs:
     """activerir render"""
 
     context: str  # a context file from activerir explore
-    source: tuple[float, ...] = ()  # X,Y of the omnidirectional source (m)
+    source: tuple[float, ...] = ()  # X,Y of the source (m); X1,Y1,X2,Y2,... for several
     receiver: tuple[float, ...] = ()  # X,Y,THETA_DEG of the binaural receiver
-    out: str = "rir.wav"  # the predicted RIR (2 channels, left first, 16 kHz float)
-    audio: str | None = None  # a dry WAV to auralize (any rate: resampled; stereo: mixed)
+    out: str = "rir.wav"  # predicted RIR (2 ch, left first, 16 kHz; OUT.K.wav per source)
+    audio: tuple[str, ...] = ()  # dry WAV per source, mixed at the listener (resampled, mono)
     out_audio: str | None = None  # where the auralized WAV goes (needs --audio)
     renderer: str | None = None  # FS-RIR to use (default: the one the context was made for)
 
@@ -100,12 +100,15 @@ def cmd_explore(a: ExploreArgs) -> int:
 def cmd_render(a: RenderArgs) -> int:
     from activerir.product.room import load_context
 
-    if len(a.source) != 2 or len(a.receiver) != 3:
-        raise SystemExit(f"activerir render: error: need --source X,Y and --receiver "
-                         f"X,Y,THETA_DEG, got --source {a.source} --receiver {a.receiver}")
+    if not a.source or len(a.source) % 2 or len(a.receiver) != 3:
+        raise SystemExit(f"activerir render: error: need --source X,Y (or X1,Y1,X2,Y2,... for "
+                         f"several) and --receiver X,Y,THETA_DEG, got --source {a.source} "
+                         f"--receiver {a.receiver}")
+    sources = a.source if len(a.source) == 2 else [a.source[i:i + 2]
+                                                   for i in range(0, len(a.source), 2)]
     with _errors("render"):
         room = load_context(a.context, a.renderer)
-        summary = room.render_wav(a.source, a.receiver, a.out, a.audio, a.out_audio)
+        summary = room.render_wav(sources, a.receiver, a.out, a.audio or None, a.out_audio)
     print(json.dumps(summary))
     return 0
 

@@ -34,6 +34,29 @@ class ExploreConfig:
     sample_budget: int = EnvConfig.sample_budget  # N, echo samples of the episode
     seed: int = 0  # seeds the start pose and the agent
     renderer: str = "default"  # the FS-RIR the context is for: default or a .pt
+    label_map: str | None = None  # JSON file, mesh category substring -> "label.material"
+    format: str | None = None  # scan format: scannet, mp3d, hm3d or replica (default: detected)
+    up: str | None = None  # the mesh's up axis, y or z (default: detected for a scan)
+    close: bool = False  # close an open scan: ceiling at the wall tops, walls raised, holes capped
+    close_height: float | None = None  # the ceiling height --close puts (default: the wall tops)
+
+    def scan_import(self) -> dict[str, Any]:
+        """How the scene file is imported, as the context records it (absolute paths)."""
+        out: dict[str, Any] = {"format": self.format, "up": self.up, "close": self.close,
+                               "close_height": self.close_height}
+        if self.label_map is not None:
+            out["label_map"] = str(Path(self.label_map).resolve())
+        return {k: v for k, v in out.items() if v not in (None, False)}
+
+
+def resolve_imported(ref: str, tiny: bool, how: dict[str, Any]) -> Scene:
+    """The scene ``ref`` imported as ``how`` says (:meth:`ExploreConfig.scan_import`)."""
+    from activerir.scenes.resolve import resolve_scene
+    from activerir.scenes.scans.importer import ScanOptions
+
+    opts = {k: v for k, v in how.items() if k != "label_map"}
+    return resolve_scene(ref, tiny=tiny, label_map=how.get("label_map"),
+                         scan=ScanOptions(**opts))
 
 
 def scene_source(ref: str) -> tuple[str, Path | None]:
@@ -75,8 +98,10 @@ def build_on_the_spot(scene: Scene, profile: str) -> SceneData:
     from activerir.acoustics.spectrogram import get_profile, stft_mag
     from activerir.data.profiles import get_data_profile
     from activerir.scenes.navgrid import NavConfig, navgrid_report, scene_navgrid
+    from activerir.scenes.scans.openness import check_closed
     from activerir.vision.camera import CameraConfig, RGBDCamera
 
+    check_closed(scene)  # an open scan has no navigable floor either: say why first
     prof = get_data_profile(profile)
     spec = get_profile(prof.spec_profile)
     grid = scene_navgrid(scene, NavConfig(spacing=prof.nav_spacing))  # fitted for a user's mesh
@@ -119,14 +144,13 @@ def explore(cfg: ExploreConfig, out: str | Path, picture: bool = True,
     from activerir.env.config import EnvConfig, RewardConfig
     from activerir.env.environment import ActiveAcousticSamplingEnv
     from activerir.models.acoustic import FSRIRModel, scene_bounds
-    from activerir.scenes.resolve import resolve_scene
-
     say = log or (lambda _msg: None)
     agent = expand_agents(cfg.agent)
     if len(agent) != 1:
         raise ValueError(f"--agent {cfg.agent!r}: explore runs one agent, got {agent}")
     ref, _ = scene_source(cfg.scene)
-    scene = resolve_scene(ref, tiny=get_data_profile(cfg.profile).tiny_scenes)
+    how = cfg.scan_import()
+    scene = resolve_imported(ref, get_data_profile(cfg.profile).tiny_scenes, how)
     data = None if Path(cfg.scene).suffix else find_built(cfg.scene, cfg.profile, cfg.root)
     if data is not None and data.meta.get("scene_digest") != scene.digest():
         data = None  # the dataset was built from another version of the scene
@@ -153,7 +177,8 @@ def explore(cfg: ExploreConfig, out: str | Path, picture: bool = True,
         raise ValueError(f"agent {cfg.agent!r} took no sample in {cfg.time_budget} steps; "
                          "raise --time-budget or use another agent")
     meta = {
-        "scene": {"ref": ref, "name": scene.name, "digest": scene.digest(), "source": source},
+        "scene": {"ref": ref, "name": scene.name, "digest": scene.digest(), "source": source,
+                  "import": how},
         "dataset_profile": data.dataset_profile, "spec_profile": data.spec_profile,
         "renderer": asdict(info), "agent": agent_label(agent[0]), "agent_spec": agent[0],
         "seed": cfg.seed, "time_budget": cfg.time_budget, "sample_budget": cfg.sample_budget,

@@ -12,6 +12,7 @@ the scene, or not above a floor in free space (inside furniture), is a ValueErro
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -104,11 +105,12 @@ class RoomAcoustics:
         its digest (a scene file changed since the exploration is a ValueError)."""
         if self._scene is None:
             from activerir.data.profiles import get_data_profile
-            from activerir.scenes.resolve import resolve_scene
+            from activerir.product.explore import resolve_imported
 
             ref = self.meta["scene"]
             tiny = get_data_profile(self.meta["dataset_profile"]).tiny_scenes
-            scene = resolve_scene(ref["ref"], tiny=tiny)
+            # a scan is imported again as it was for the exploration (format, map, closing)
+            scene = resolve_imported(ref["ref"], tiny, ref.get("import", {}))
             if scene.digest() != ref["digest"]:
                 raise ValueError(f"scene {ref['ref']} has digest {scene.digest()} but the "
                                  f"context was explored in {ref['digest']}: the scene changed; "
@@ -159,31 +161,56 @@ class RoomAcoustics:
         return wave[0]
 
     def render_wav(self, source: Any, receiver_deg: Any, out: str | Path,
-                   audio: str | Path | None = None, out_audio: str | Path | None = None
-                   ) -> dict[str, Any]:
+                   audio: str | Path | Sequence[str | Path] | None = None,
+                   out_audio: str | Path | None = None) -> dict[str, Any]:
         """Write the predicted RIR from ``source`` (x, y) to ``receiver_deg`` (x, y, theta in
         degrees) as a 2-channel 16 kHz float WAV; with ``audio``, also that dry recording
         convolved with it to ``out_audio`` (peak-normalised to -1 dBFS). Returns what was
-        written (paths, lengths in samples, conversions of the dry file)."""
-        from activerir.acoustics.audio import auralize, read_dry, write_wav
+        written (paths, lengths in samples, conversions of the dry file, the gain applied).
+
+        Several sources: ``source`` (K, 2) and ``audio`` K dry files, one per source; each RIR
+        goes to ``out`` with ``.1``, ``.2``, ... before its suffix and the auralized file is
+        their mix at the listener: the sum of the K single-source auralizations before the one
+        normalising gain (``wet_gain``), which the summary reports so it can be undone."""
+        from activerir.acoustics.audio import PEAK, mix, read_dry, write_wav
         from activerir.acoustics.spectrogram import SAMPLE_RATE
 
+        src = np.asarray(source, dtype=np.float64)
+        single = src.ndim == 1
+        src = np.atleast_2d(src)
+        if src.ndim != 2 or src.shape[1] != 2 or not len(src):
+            raise ValueError(f"need one source X,Y or several (K, 2), got {src.tolist()}")
         if audio is not None and out_audio is None:
             raise ValueError("--audio needs --out-audio: where to write the auralized file")
         if out_audio is not None and audio is None:
             raise ValueError("--out-audio needs --audio: the dry recording to auralize")
-        dry = None
-        if audio is not None:  # read first: a bad dry file fails before anything is written
-            dry, conv = read_dry(audio, SAMPLE_RATE)
-        rir = self.rir(source, receiver_deg)
-        if not np.isfinite(rir).all() or not np.abs(rir).max() > 0:
+        files = None if audio is None else [audio] if isinstance(audio, str | Path) \
+            else list(audio)
+        if files is not None and len(files) != len(src):
+            raise ValueError(f"{len(src)} source(s) need one dry file each, got {len(files)} "
+                             f"({', '.join(map(str, files))})")
+        # read first: a bad dry file fails before anything is written
+        drys = [read_dry(f, SAMPLE_RATE) for f in files] if files is not None else []
+        rirs = np.stack([self.rir(s, receiver_deg) for s in src])
+        if not np.isfinite(rirs).all() or not (np.abs(rirs).max(axis=(1, 2)) > 0).all():
             raise ValueError("the renderer predicted a silent or non-finite RIR; nothing written")
-        summary: dict[str, Any] = {"rir_wav": str(write_wav(out, rir)),
-                                   "rir_samples": int(rir.shape[1]), "sample_rate": SAMPLE_RATE}
-        if dry is not None and out_audio is not None:
-            wet = auralize(dry, rir)
-            summary |= {"wet_wav": str(write_wav(out_audio, wet)), "dry_samples": len(dry),
-                        "wet_samples": int(wet.shape[1]), "dry_conversion": conv}
+        out = Path(out)
+        outs = [out] if len(src) == 1 else [out.with_name(f"{out.stem}.{k + 1}{out.suffix}")
+                                            for k in range(len(src))]
+        for path, rir in zip(outs, rirs, strict=True):
+            write_wav(path, rir)
+        one = single or len(src) == 1
+        summary: dict[str, Any] = {"rir_wav": str(outs[0]) if one else list(map(str, outs)),
+                                   "rir_samples": int(rirs.shape[2]), "sample_rate": SAMPLE_RATE}
+        if drys and out_audio is not None:
+            wet = mix([d for d, _ in drys], rirs)
+            gain = PEAK / float(np.abs(wet).max())
+            lengths = [len(d) for d, _ in drys]
+            convs = [c for _, c in drys]
+            summary |= {"wet_wav": str(write_wav(out_audio, wet * gain)),
+                        "dry_samples": lengths[0] if one else lengths,
+                        "wet_samples": int(wet.shape[1]),
+                        "dry_conversion": convs[0] if one else convs, "wet_gain": gain}
         return summary
 
 

@@ -311,9 +311,9 @@ class Scene:
             vertices = vertices[:, [0, 2, 1]] * np.array([1.0, -1.0, 1.0])
         elif up_axis != "z":
             raise ValueError(f"up_axis must be 'z' or 'y', got {up_axis!r}")
+        # (x, y, z) -> (x, -z, y) is a rotation (+90 degrees about x), not a mirror: the
+        # winding stays, and with it the normals (flipping it turned a floor face down)
         faces_arr = np.concatenate(faces)
-        if up_axis == "y":  # the axis swap mirrors the mesh; keep the winding (normals) right
-            faces_arr = faces_arr[:, [0, 2, 1]]
         height = float(vertices[:, 2].max() - vertices[:, 2].min())
         return cls(
             name=name or path.stem, vertices=vertices, faces=faces_arr,

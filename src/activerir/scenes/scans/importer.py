@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from activerir.scenes.materials import LABELS, get_material, label_index
-from activerir.scenes.scans.categories import SCAN_LABEL_MAP, lookup
+from activerir.scenes.scans.categories import lookup
 from activerir.scenes.scans.formats import FORMATS, RawScan, detect_format, read_scan
 from activerir.scenes.scene import Scene
 

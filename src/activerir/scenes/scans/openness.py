@@ -29,6 +29,8 @@ SAMPLE_SPACING = 0.5
 SAMPLE_DIRECTIONS = 200
 #: Wall pieces smaller than this (m^2) are scan debris, not walls to report or raise.
 MIN_WALL_AREA = 0.1
+#: Labels of the building's envelope: the surfaces --close raises to the ceiling.
+ENVELOPE = ("wall", "door", "window")
 #: Holes whose largest extent is at most this (m) are capped by --close.
 HOLE_CAP = 1.5
 
@@ -67,12 +69,13 @@ def _face_areas(scene: Scene, mask: np.ndarray) -> np.ndarray:
 
 
 def wall_pieces(scene: Scene) -> list[tuple[np.ndarray, float, str]]:
-    """Connected pieces of wall faces (sharing a vertex): (face indices, top z, description),
-    debris under :data:`MIN_WALL_AREA` left out."""
+    """Connected pieces of the envelope (wall, door and window faces sharing a vertex): (face
+    indices, top z, description), debris under :data:`MIN_WALL_AREA` left out. A door that
+    ends where its wall does belongs to the wall's piece and is raised with it."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
 
-    walls = np.flatnonzero(scene.face_label == label_index("wall"))
+    walls = np.flatnonzero(np.isin(scene.face_label, [label_index(k) for k in ENVELOPE]))
     if not len(walls):
         return []
     f = scene.faces[walls]
@@ -252,7 +255,9 @@ def close_scene(scene: Scene, height: float | None = None, ear_height: float = 1
     for edges, owners in _boundary_loops(mf):
         pts = merged[edges.ravel()]
         ext = pts.max(0) - pts.min(0)
-        if ext.max() > hole_cap or pts[:, 2].max() >= h - 0.05 or len(edges) < 3:
+        # the open bottom of an object standing on the floor lets no sound out
+        if (ext.max() > hole_cap or pts[:, 2].max() >= h - 0.05 or pts[:, 2].max() < 0.05
+                or len(edges) < 3):
             continue
         centre = pts.mean(0)
         tris = np.concatenate([merged[edges], np.repeat(centre[None, None], len(edges), 0)],
