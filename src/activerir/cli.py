@@ -130,13 +130,20 @@ def cmd_show_scene(a: ShowSceneArgs) -> int:
     with _user_errors("show-scene"):
         tiny = get_data_profile(a.profile).tiny_scenes
         scene = resolve_scene(a.scene, tiny=tiny, label_map=a.label_map, scan=scan_options(a))
-        path = show_scene(scene, a.out, views=a.views)
+        op = scene.meta.get("openness")
+        shown = scene
+        if op is not None and not op["closed"]:
+            # an open scan has no floor with something above it, so no navigation graph:
+            # draw it as --close would close it, and say so
+            print(f"activerir show-scene: warning: {open_message(scene, op)}; drawn as "
+                  "--close would close it", file=sys.stderr)
+            from activerir.scenes.scans.openness import close_scene
+
+            shown = close_scene(scene, a.close_height)
+        path = show_scene(shown, a.out, views=a.views)
     print(f"wrote {path}")
-    op = scene.meta.get("openness")
     if op is not None:  # what an imported scan is missing, and whether it can be rendered
         print(json.dumps({"openness": op, "closed_by": scene.meta.get("closed_by")}))
-        if not op["closed"]:
-            print(f"activerir show-scene: warning: {open_message(scene, op)}", file=sys.stderr)
     return 0
 
 
