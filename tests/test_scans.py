@@ -102,7 +102,7 @@ def test_y_up_and_ascii_scannet_files_import_to_the_z_up_scene(
     ascii_ply = write_scannet(tmp_path / "a", binary=False)
     assert b"format ascii" in ascii_ply.read_bytes()[:80]
     assert import_scan(ascii_ply).digest() == scenes["scannet"].digest()
-    # --up given: the z-up file read as y-up has its floor on a wall: refused, not guessed
+    # --up given instead of detected: the same scene
     forced = import_scan(write_scannet(tmp_path / "y", y_up=True), ScanOptions(up="y"))
     assert forced.digest() == y_up.digest()
 
