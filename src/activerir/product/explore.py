@@ -177,8 +177,8 @@ def explore(cfg: ExploreConfig, out: str | Path, picture: bool = True,
         raise ValueError(f"agent {cfg.agent!r} took no sample in {cfg.time_budget} steps; "
                          "raise --time-budget or use another agent")
     meta = {
-        "scene": {"ref": ref, "name": scene.name, "digest": scene.digest(), "source": source,
-                  "import": how},
+        "scene": {"ref": ref, "name": scene.name, "digest": scene.digest(), "source": source}
+        | ({"import": how} if how else {}),  # how a scan was imported, to import it again
         "dataset_profile": data.dataset_profile, "spec_profile": data.spec_profile,
         "renderer": asdict(info), "agent": agent_label(agent[0]), "agent_spec": agent[0],
         "seed": cfg.seed, "time_budget": cfg.time_budget, "sample_budget": cfg.sample_budget,
