@@ -81,6 +81,25 @@ class CellGrid:
         out = np.repeat(cells, np.diff(self.f_edges), axis=-2)
         return np.repeat(out, np.diff(self.t_edges), axis=-1)
 
+    def interpolate(self, cells: np.ndarray, first_band: int = 0) -> np.ndarray:
+        """(..., nf, nt) -> (..., F, T), linear between the cells' centres (held beyond the
+        outer ones), so that gains bend the decay smoothly instead of in steps. Frames before
+        frame band ``first_band`` get 0."""
+        fc = (np.asarray(self.f_edges[:-1]) + np.asarray(self.f_edges[1:]) - 1) / 2.0
+        tc = (np.asarray(self.t_edges[:-1]) + np.asarray(self.t_edges[1:]) - 1) / 2.0
+        tc[first_band] = self.t_edges[first_band]  # start at the band's first frame
+        f_w = _interp_matrix(fc, self.f_edges[-1])  # (F, nf)
+        t_w = _interp_matrix(tc[first_band:], self.t_edges[-1])  # (T, nt - first)
+        t_w[: self.t_edges[first_band]] = 0.0
+        out = np.einsum("fa,...ab,tb->...ft", f_w, cells[..., first_band:], t_w)
+        return out.astype(np.float32)
+
+
+def _interp_matrix(centres: np.ndarray, n: int) -> np.ndarray:
+    """(n, len(centres)) weights of linear interpolation at 0..n-1 between ``centres``."""
+    eye = np.eye(len(centres))
+    return np.stack([np.interp(np.arange(n), centres, row) for row in eye], axis=1)
+
 
 def level_features(grid: CellGrid, context: Context, queries: Queries,
                    base_levels: np.ndarray) -> np.ndarray:
@@ -145,6 +164,7 @@ class LevelConfig:
     lr: float = 2e-3  # Adam learning rate (cosine to zero)
     weight_decay: float = 1e-4  # AdamW weight decay
     max_gain: float = 3.0  # |log gain| is capped here (a factor of 20)
+    first_band: int = 2  # frame bands before this one are left to the base (0: correct all)
     seed: int = 0  # initialisation and shuffling
 
 
@@ -167,7 +187,11 @@ class LevelNet(nn.Module):
         nf, nt = self.grid.shape
         g = self.net((x - self.mu) / self.sd)
         g = self.config.max_gain * torch.tanh(g / self.config.max_gain)
-        return g.view(-1, 2, nf, nt)
+        g = g.view(-1, 2, nf, nt)
+        if self.config.first_band:  # the bands left to the base get no gain
+            g = torch.cat([torch.zeros_like(g[..., :self.config.first_band]),
+                           g[..., self.config.first_band:]], dim=-1)
+        return g
 
     def save(self, path: str | Path, meta: dict[str, object]) -> Path:
         from activerir.io import atomic_path
@@ -236,7 +260,9 @@ def fit_level_net(x: np.ndarray, y: np.ndarray, w: np.ndarray, grid: CellGrid,
         perm = torch.randperm(len(xt), generator=gen)
         for i in range(0, len(xt) - config.batch + 1, config.batch):
             b = perm[i:i + config.batch]
-            loss = (wt[b] * (net(xt[b]) - yt[b]) ** 2).sum() / wt[b].sum()
+            wb = wt[b][..., config.first_band:]
+            err = (net(xt[b]) - yt[b])[..., config.first_band:]
+            loss = (wb * err ** 2).sum() / wb.sum()
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -261,7 +287,8 @@ class LevelCorrectedModel:
     def predict(self, context: Context, queries: Queries) -> np.ndarray:
         base = np.asarray(self.base.predict(context, queries), np.float32)
         g = self.gains(context, queries, base)
-        return (base * np.exp(self.grid.expand(g))).astype(np.float32)
+        gain = self.grid.interpolate(g, self.net.config.first_band)
+        return (base * np.exp(gain)).astype(np.float32)
 
     def __getattr__(self, name: str):  # bounds, check_compatible, ... of the base model
         if name in ("base", "net", "grid", "spec_profile"):
