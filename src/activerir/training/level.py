@@ -47,6 +47,8 @@ class FitLevelArgs:
     pool_queries: int = 200  # training-pool queries per context (single renders)
     hidden: int = 256  # the MLP's width
     epochs: int = 40  # passes over the examples
+    first_band: int = 2  # frame bands before this one are left to the base renderer
+    clean_early: bool = True  # frame bands before 2 learn from low-noise targets only
     seed: int = 0  # contexts, query subsets, initialisation
     out: str = "runs/level/level.pt"  # the fitted corrector (a JSON report beside it)
     progress: bool = True  # show progress bars
@@ -78,7 +80,10 @@ def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
         pred_lv = grid.levels(np.asarray(base.predict(ctx, q), np.float32))
         xs.append(level_features(grid, ctx, q, pred_lv))
         ys.append(gt - pred_lv)
-        ws.append(_cell_weights(grid, gt))
+        w = _cell_weights(grid, gt)
+        if a.clean_early:  # one render's first 31 ms scatter by 13 dB for one pair in ten
+            w[: len(rows), ..., :2] = 0.0
+        ws.append(w)
     return np.concatenate(xs), np.concatenate(ys), np.concatenate(ws)
 
 
@@ -98,7 +103,7 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
                                          disable=not a.progress))]
     x, y, w = (np.concatenate(p) for p in zip(*parts, strict=True))
     t_data = time.perf_counter() - t0
-    cfg = LevelConfig(hidden=a.hidden, epochs=a.epochs, seed=a.seed)
+    cfg = LevelConfig(hidden=a.hidden, epochs=a.epochs, seed=a.seed, first_band=a.first_band)
     net = fit_level_net(x, y, w, grid, cfg, progress=a.progress)
     t_fit = time.perf_counter() - t0 - t_data
     val = load_split(a.val_split, a.profile, a.root, a.val_scenes)
