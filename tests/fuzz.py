@@ -5,6 +5,9 @@ of killing pytest), or by hand for longer:
     nice -n 19 env OMP_NUM_THREADS=1 .venv/bin/python tests/fuzz.py engine --seconds 600
     nice -n 19 env OMP_NUM_THREADS=1 .venv/bin/python tests/fuzz.py cli --seconds 600
 
+A run stops at ``--cases`` cases or after ``--seconds``, whichever comes first; at a fixed seed
+a case count makes the same cases on every machine (CI's bound), a time does not.
+
 Each case is printed (flushed) before it runs, so the last line names a case that crashed the
 process; the last line of a finished run is a JSON summary with the counts tried and passed.
 """
@@ -73,7 +76,7 @@ def _random_points(rng: np.random.Generator, scene, nodes: np.ndarray, n: int) -
     return out
 
 
-def fuzz_engine(seconds: float, seed: int) -> dict[str, object]:
+def fuzz_engine(seconds: float, seed: int, cases: float = float("inf")) -> dict[str, object]:
     from activerir.acoustics.engine import AcousticSimulator, EngineConfig, EngineError
     from activerir.scenes.navgrid import build_navgrid
 
@@ -90,7 +93,7 @@ def fuzz_engine(seconds: float, seed: int) -> dict[str, object]:
                 nodes.append(build_navgrid(s).nodes)
             except ValueError:
                 nodes.append(np.zeros((0, 2)))
-        while time.perf_counter() - t0 < seconds:
+        while time.perf_counter() - t0 < seconds and counts["tried"] < cases:
             k = int(rng.integers(len(scenes)))
             scene = scenes[k]
             config = EngineConfig(indirect_rays=int(rng.integers(20, 200)),
@@ -100,6 +103,8 @@ def fuzz_engine(seconds: float, seed: int) -> dict[str, object]:
                                   source_rays=int(rng.integers(10, 200)))
             with AcousticSimulator(scene, config) as sim:
                 for _ in range(int(rng.integers(1, 6))):
+                    if counts["tried"] >= cases:
+                        break
                     n = int(rng.integers(1, 5))
                     a = _random_points(rng, scene, nodes[k], n)
                     b = _random_points(rng, scene, nodes[k], n)
@@ -196,7 +201,8 @@ def _cli_cases(rng: np.random.Generator, commands: dict) -> typing.Iterator[list
         yield argv
 
 
-def fuzz_cli(seconds: float, seed: int, per_case: float = 4.0) -> dict[str, object]:
+def fuzz_cli(seconds: float, seed: int, cases: float = float("inf"),
+             per_case: float = 4.0) -> dict[str, object]:
     from activerir import cli
 
     cli._register_extra()
@@ -214,7 +220,7 @@ def fuzz_cli(seconds: float, seed: int, per_case: float = 4.0) -> dict[str, obje
         os.chdir(tmp)  # every default output folder (data, runs, demo_out) lands here
         try:
             for argv in _cli_cases(rng, cli.COMMANDS):
-                if time.perf_counter() - t0 > seconds:
+                if time.perf_counter() - t0 > seconds or counts["tried"] >= cases:
                     break
                 case = f"case {counts['tried']}: activerir {' '.join(map(repr, argv))}"
                 _say(case)
@@ -254,10 +260,16 @@ def fuzz_cli(seconds: float, seed: int, per_case: float = 4.0) -> dict[str, obje
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("mode", choices=("engine", "cli"))
-    parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--seconds", type=float, default=float("inf"),
+                        help="stop after this many seconds (default: no limit)")
+    parser.add_argument("--cases", type=int, default=None,
+                        help="stop after this many cases (default: no limit)")
     parser.add_argument("--seed", type=int, default=0)
     a = parser.parse_args(argv)
-    result = (fuzz_engine if a.mode == "engine" else fuzz_cli)(a.seconds, a.seed)
+    if a.cases is None and a.seconds == float("inf"):
+        parser.error("give --cases, --seconds or both")
+    cases = float("inf") if a.cases is None else a.cases
+    result = (fuzz_engine if a.mode == "engine" else fuzz_cli)(a.seconds, a.seed, cases)
     print(json.dumps(result), flush=True)
     return 0 if result["failed"] == 0 else 1
 

@@ -516,12 +516,13 @@ def test_reward_by_view_id_equals_a_context_per_call(tiny_root) -> None:
 
 def test_regression_negative_threads_is_a_message_not_a_traceback() -> None:
     """``train-policy --threads 0`` was fine but a negative count reached
-    ``torch.set_num_threads`` (RuntimeError traceback; a fuzzer's known failure)."""
+    ``torch.set_num_threads`` (RuntimeError traceback; a fuzzer's known failure). Every
+    command's numbers are now checked where the options are parsed: argparse's exit 2."""
     from activerir.cli import main
 
     with pytest.raises(SystemExit) as exc:
         main(["train-policy", "--threads", "-1", "--profile", "tiny"])
-    assert "--threads -1" in str(exc.value.code)
+    assert exc.value.code == 2
 
 
 def test_first_n_scenes_of_a_partly_built_split(tiny_root, tmp_path) -> None:

@@ -6,15 +6,15 @@ Every run logs its resolved config (as JSON) so that it can be replayed.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import re
 import sys
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from activerir.cliargs import add_dataclass_args, from_args
+from activerir.cliargs import user_errors as _user_errors
 from activerir.data.profiles import BuildConfig
 from activerir.io import to_jsonable
 
@@ -87,19 +87,6 @@ def cmd_build_data(a: BuildDataArgs) -> int:
     print(json.dumps({"split": a.split, "profile": a.profile, "scenes": len(paths),
                       "bytes": size}))
     return 0
-
-
-@contextlib.contextmanager
-def _user_errors(command: str) -> Iterator[None]:
-    """Bad input (an unknown scene, a pose off the floor, NaN) ends the command with its
-    message and exit status 1 instead of a traceback."""
-    from activerir.io import StaleFileError
-
-    try:
-        yield
-    except (ValueError, KeyError, OSError, StaleFileError) as exc:
-        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else str(exc)
-        raise SystemExit(f"activerir {command}: error: {msg}") from exc
 
 
 def cmd_show_scene(a: ShowSceneArgs) -> int:

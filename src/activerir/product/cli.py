@@ -69,10 +69,10 @@ class PhaseBenchArgs:
 def _errors(command: str) -> Iterator[None]:
     """Bad input ends the command with its message and exit status 1 (as every command), a
     stale or corrupt context file included."""
-    from activerir.cli import _user_errors
+    from activerir.cliargs import user_errors
     from activerir.io import StaleFileError
 
-    with _user_errors(command):
+    with user_errors(command):
         try:
             yield
         except StaleFileError as exc:

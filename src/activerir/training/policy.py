@@ -245,8 +245,6 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     )
     from activerir.training.resume import check_resume, observation_signature, pack, unpack
 
-    if a.threads < 0:
-        raise ValueError(f"--threads {a.threads}: expected 0 (torch's default) or more")
     info: DistInfo = init_distributed()
     if a.threads:
         torch.set_num_threads(a.threads)
