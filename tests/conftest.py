@@ -6,6 +6,7 @@ corrupt file is rebuilt, never used), so a second test run starts at once.
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
@@ -21,9 +22,10 @@ ROOT = Path(__file__).resolve().parents[1]
 TEST_DATA = Path(os.environ.get("ACTIVERIR_TEST_DATA", ROOT / ".cache" / "test-data"))
 
 
-@pytest.fixture(scope="session")
-def tiny_root() -> Path:
-    """Root folder holding the tiny dataset's train, val and test splits."""
+# Built and loaded once per test process: the fixtures below are per test, the work is cached
+# here (the same thing as pytest's widest fixture scope, in plain Python).
+@functools.cache
+def _built_tiny_root() -> Path:
     from activerir.data.build import BuildConfig, build_split
 
     for split in ("train", "val", "test"):
@@ -32,9 +34,22 @@ def tiny_root() -> Path:
     return TEST_DATA
 
 
-@pytest.fixture(scope="session")
-def tiny_data(tiny_root: Path):
-    """The tiny dataset as {split: list[SceneData]}."""
+@functools.cache
+def _loaded_tiny_data() -> dict:
     from activerir.data.build import load_split
 
-    return {s: load_split(s, "tiny", tiny_root) for s in ("train", "val", "test")}
+    root = _built_tiny_root()
+    return {s: load_split(s, "tiny", root) for s in ("train", "val", "test")}
+
+
+@pytest.fixture
+def tiny_root() -> Path:
+    """Root folder holding the tiny dataset's train, val and test splits."""
+    return _built_tiny_root()
+
+
+@pytest.fixture
+def tiny_data(tiny_root: Path):
+    """The tiny dataset as {split: list[SceneData]} (the same objects in every test: do not
+    modify them)."""
+    return _loaded_tiny_data()

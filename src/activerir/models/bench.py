@@ -7,7 +7,7 @@
   (2 by default, the target machine); ``predict_cpu_ms`` is its process CPU time (less
   sensitive to a shared machine); ``..._grown_by_one``: the RL reward's case, the context
   grew by one sample since the last call (only that sample goes through the CNNs);
-  ``reward_errors_ms_60q_ctx20``: what the RL reward calls since session 12,
+  ``reward_errors_ms_60q_ctx20``: what the RL reward calls (since 2026-12-17),
   :class:`~activerir.models.acoustic.ViewErrors` scoring the 60 predictions of a 20-sample
   context whose views' per-view work is kept (as in training, once every view was seen);
 - ``matmul512_ms`` and ``predict_ratio_vs_matmul512``: a 512 x 512 matmul measured in the same

@@ -119,7 +119,7 @@ class FSRIRConfig:
     """0: the convolutional spectrogram decoder above. R > 0: a basis decoder
     (:class:`BasisDecoder`): each query's log magnitude is a learned mean plus R learned basis
     spectrograms weighted by a small MLP of its token, a fraction of the convolutions' cost
-    (the cpu renderer's outputs are 64-dimensional: BENCHMARKS.md, session 11). Not in FS-RIR"""
+    (the cpu renderer's outputs are 64-dimensional: BENCHMARKS.md, fsrir-cpu v1). Not in FS-RIR"""
     dec_basis_hidden: int = 256
     """hidden width of the basis decoder's MLP"""
     echo_pool: int = 1

@@ -6,10 +6,11 @@ from pathlib import Path
 
 ASSETS = Path(__file__).resolve().parents[1] / "assets" / "weights"
 #: the committed renderer: the reward's and every evaluation's FS-RIR (preset cpu-lite,
-#: distilled from CPU_WEIGHTS and fine-tuned; session 11), with its card beside it
+#: distilled from CPU_WEIGHTS and fine-tuned; fsrir-cpu-lite v1, 2026-12-17), with its card
+#: beside it
 DEFAULT_WEIGHTS = ASSETS / "fsrir-cpu-lite.pt"
 #: the cpu-preset FS-RIR trained on the default dataset: the lite renderer's teacher, and the
-#: renderer whose encoders the policies published before session 11 read (their files say
+#: renderer whose encoders the policies published before 2026-12-17 read (their files say
 #: ``frozen_from: "default"``, which meant this file then)
 CPU_WEIGHTS = ASSETS / "fsrir-cpu.pt"
 #: the cpu-preset ActiveRIR policy trained against it (``activerir publish-policy``)
