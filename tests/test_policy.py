@@ -76,6 +76,60 @@ def test_gae_by_hand() -> None:
     assert torch.allclose(ret, expected + 0.5)
 
 
+def _gae_by_definition(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor,
+                       last_value: torch.Tensor, gamma: float, lam: float) -> torch.Tensor:
+    """A_t = sum_k (gamma lam)^k delta_{t+k} over the rest of t's episode (Schulman et al.,
+    2016, eq. 16), as an explicit sum: independent of compute_gae's backward recursion."""
+    steps, envs = rewards.shape
+    nxt = torch.cat([values[1:], last_value[None]])
+    delta = rewards + gamma * nxt * (~dones) - values
+    adv = torch.zeros(steps, envs, dtype=torch.float64)
+    for b in range(envs):
+        for t in range(steps):
+            w = 1.0
+            for u in range(t, steps):
+                adv[t, b] += w * float(delta[u, b])
+                if dones[u, b]:
+                    break
+                w *= gamma * lam
+    return adv
+
+
+def test_regression_ppo_update_uses_its_configs_gae_lambda_and_gamma() -> None:
+    """``ppo_update`` calling ``compute_gae`` with a lambda other than its config's passed
+    every test (the GAE test calls ``compute_gae`` directly, and the synthetic rollouts end an
+    episode at every step, where lambda does not matter): issue 23. Here episodes run for
+    several steps, and the update's logged value loss, 0.5 mean (V - R)^2 before its only
+    optimizer step, must be the one of the returns R = A + V that the config's gamma and
+    lambda give."""
+    policy = tiny_policy(4)
+    steps, envs = 8, 4
+    buf = synthetic_buffer(steps, envs, policy, seed=7)
+    g = torch.Generator().manual_seed(8)
+    buf.rewards = torch.randn(steps, envs, generator=g) * 3.0
+    buf.dones[:] = False
+    buf.dones[3, 1] = buf.dones[5, 2] = True  # two episodes end inside the rollout
+    last_value = torch.randn(envs, generator=g)
+    cfg = PPOConfig(rollout_steps=steps, epochs=1, minibatches=1, reward_scale=1.0,
+                    gamma=0.9, gae_lambda=0.5)
+    with torch.no_grad():
+        _, values, _ = policy(buf.obs, buf.state0, buf.starts)
+
+    def value_loss(gamma: float, lam: float) -> float:
+        adv = _gae_by_definition(buf.rewards, buf.values, buf.dones, last_value, gamma, lam)
+        ret = adv + buf.values.double()
+        return float(0.5 * ((values.double() - ret) ** 2).mean())
+
+    expected = value_loss(cfg.gamma, cfg.gae_lambda)
+    # the check can fail: another lambda (the default's, gamma's, 1) or gamma moves the loss
+    # by at least 2% (3.5% to 60% here), far beyond the float32 tolerance of 1e-4 below
+    for gamma, lam in ((0.9, 0.95), (0.9, 0.9), (0.9, 1.0), (0.99, 0.5)):
+        assert abs(value_loss(gamma, lam) - expected) > 0.02 * expected, (gamma, lam)
+    opt = torch.optim.SGD(policy.parameters(), lr=0.0)
+    stats = ppo_update(policy, opt, buf, last_value, cfg, DistInfo())
+    assert stats["losses/value"] == pytest.approx(expected, rel=1e-4)
+
+
 def test_recurrence_blocks_equal_single_steps_and_starts_reset_the_state() -> None:
     policy = tiny_policy().eval()
     g = torch.Generator().manual_seed(1)
