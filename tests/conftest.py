@@ -22,8 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 TEST_DATA = Path(os.environ.get("ACTIVERIR_TEST_DATA", ROOT / ".cache" / "test-data"))
 
 
-# Built and loaded once per test process: the fixtures below are per test, the work is cached
-# here (the same thing as pytest's widest fixture scope, in plain Python).
+# Built and loaded once per test process (cached here, so a fixture of any scope may use them).
 @functools.cache
 def _built_tiny_root() -> Path:
     from activerir.data.build import BuildConfig, build_split
@@ -42,13 +41,13 @@ def _loaded_tiny_data() -> dict:
     return {s: load_split(s, "tiny", root) for s in ("train", "val", "test")}
 
 
-@pytest.fixture
+@pytest.fixture(scope="package")
 def tiny_root() -> Path:
     """Root folder holding the tiny dataset's train, val and test splits."""
     return _built_tiny_root()
 
 
-@pytest.fixture
+@pytest.fixture(scope="package")
 def tiny_data(tiny_root: Path):
     """The tiny dataset as {split: list[SceneData]} (the same objects in every test: do not
     modify them)."""

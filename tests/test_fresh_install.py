@@ -1,70 +1,87 @@
 """Issue 12: ``gymnasium.make("activerir/ActiveAcousticSampling-v0")`` on a fresh install raised
-FileNotFoundError, the default dataset not being built. Now the missing (or stale) scenes are
-built on first use, with a progress bar, into the same hash-checked, atomically written files
-``activerir build-data`` writes; ``ACTIVERIR_BUILD_MISSING=0`` (or ``build_missing=False``)
-turns that off, and the error then says how to build the dataset.
+FileNotFoundError, the default dataset not being built. Then the whole missing split was built
+at ``make`` (56 cpu scenes before the first observation: issue 23). Now a reset builds the one
+scene its episode starts in, if missing or stale, saying so in one line, into the same
+hash-checked, atomically written file ``activerir build-data`` writes; the other scenes wait
+for the episodes that reach them. ``ACTIVERIR_BUILD_MISSING=0`` (or ``build_missing=False``)
+turns building off, and the error then says how to build the dataset.
 
-Run on the tiny profile in a temporary data root: one of its two training scenes is copied in
-from the test dataset (current: it must be kept), the other is missing, then corrupt.
+Run on the tiny profile (two training scenes) in an empty temporary data root.
 """
 
 from __future__ import annotations
 
-import shutil
-from pathlib import Path
-
 import gymnasium as gym
+import numpy as np
 import pytest
 
-from activerir.data.build import load_split
-from activerir.env.environment import BUILD_VAR, ENV_ID, PROFILE_VAR, ROOT_VAR
+from activerir.data.build import split_scene_ids
+from activerir.env.environment import (
+    BUILD_VAR,
+    ENV_ID,
+    PROFILE_VAR,
+    ROOT_VAR,
+    ActiveAcousticSamplingEnv,
+)
 from activerir.io import StaleFileError
 
-KEPT, BUILT = "tiny-train-000-apartment.npz", "tiny-train-001-apartment.npz"
 
-
-def test_regression_gym_make_with_defaults_builds_the_missing_scenes(
-        tiny_root: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+def test_regression_a_reset_builds_only_the_scene_it_starts_in(
+        tiny_data, tmp_path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
     root = tmp_path / "data"
     train = root / "tiny" / "train"
-    train.mkdir(parents=True)
-    shutil.copy(tiny_root / "tiny" / "train" / KEPT, train / KEPT)
-    kept_mtime = (train / KEPT).stat().st_mtime_ns
     monkeypatch.setenv(ROOT_VAR, str(root))
     monkeypatch.setenv(PROFILE_VAR, "tiny")
-
-    # turned off: a clear error naming the file and the command that builds it
     monkeypatch.delenv(BUILD_VAR, raising=False)
-    with pytest.raises(FileNotFoundError, match="building on first use is off"):
-        gym.make(ENV_ID, build_missing=False)
+    ids = split_scene_ids("train", "tiny")
+    assert len(ids) == 2
+
+    env = gym.make(ENV_ID)
+    assert not train.exists()  # make builds nothing
+    obs, info = env.reset(seed=0)
+    first = info["scene_id"]
+    assert [p.name for p in train.iterdir()] == [f"{first}.npz"]  # one scene, not the split
+    assert env.observation_space.contains(obs)
+    err = capsys.readouterr().err
+    building = [line for line in err.splitlines() if "building" in line]
+    assert len(building) == 1 and f"building scene {first} (missing" in building[0]
+    assert f"{BUILD_VAR}=0 turns this off" in building[0]
+    built = (train / f"{first}.npz").stat().st_mtime_ns
+
+    # the same seed starts the same episode as on the whole split loaded at once
+    eager = ActiveAcousticSamplingEnv("train", "tiny", scenes=tiny_data["train"])
+    obs2, info2 = eager.reset(seed=0)
+    assert (info2["scene_id"], info2["node"], info2["heading"]) == (
+        first, info["node"], info["heading"])
+    assert eager.observation_space == env.unwrapped.observation_space
+    for k in ("rgb", "map", "pose"):
+        np.testing.assert_array_equal(obs[k], obs2[k])
+
+    # the other scene is built only by an episode that reaches it; turned off, a clear error
+    # names the file and the command that builds it, at that reset
+    other = next(i for i in ids if i != first)
     monkeypatch.setenv(BUILD_VAR, "0")
-    with pytest.raises(FileNotFoundError, match=rf"{BUILT} is missing; run: activerir "
+    off = gym.make(ENV_ID)
+    off.reset(options={"scene_id": first})  # built already: fine
+    with pytest.raises(FileNotFoundError, match=rf"{other}.npz is missing; run: activerir "
                        rf"build-data --split train --profile tiny --root {root} \(building "
                        rf"on first use is off: build_missing=False or {BUILD_VAR}=0\)"):
-        gym.make(ENV_ID)
-    (train / BUILT).write_bytes(b"PK\x03\x04 an interrupted copy")  # corrupt: never used
+        off.reset(options={"scene_id": other})
+    (train / f"{other}.npz").write_bytes(b"PK\x03\x04 an interrupted copy")  # never used
     with pytest.raises(StaleFileError, match="corrupt.*run: activerir build-data"):
-        gym.make(ENV_ID)
+        gym.make(ENV_ID, build_missing=False).reset(options={"scene_id": other})
+    with pytest.raises(ValueError, match="unknown scene id 'nowhere'"):
+        off.reset(options={"scene_id": "nowhere"})
     monkeypatch.setenv(BUILD_VAR, "maybe")
     with pytest.raises(ValueError, match=rf"\${BUILD_VAR}='maybe': expected 0"):
         gym.make(ENV_ID)
-    capsys.readouterr()
-
-    # the default: built on first use, the current file kept, nothing half-written left
     monkeypatch.delenv(BUILD_VAR)
-    env = gym.make(ENV_ID)
-    obs, info = env.reset(seed=0)
-    assert info["scene_id"] in (KEPT[:-4], BUILT[:-4])
+
+    # the built scene is current: later resets in it build nothing and keep its file
+    capsys.readouterr()
+    env.reset(seed=1, options={"scene_id": first})
     env.step(env.action_space.sample())
     env.close()
-    err = capsys.readouterr().err
-    assert "not built" in err and f"{BUILD_VAR}=0 turns this off" in err
-    assert "build train" in err and "1/1" in err  # the progress bar, one scene to build
-    assert (train / KEPT).stat().st_mtime_ns == kept_mtime
-    assert sorted(p.name for p in train.iterdir()) == [KEPT, BUILT]
-    assert [s.scene_id for s in load_split("train", "tiny", root)] == [KEPT[:-4], BUILT[:-4]]
-
-    # a second make finds everything current and builds nothing
-    gym.make(ENV_ID).close()
-    assert "build" not in capsys.readouterr().err
+    assert "building" not in capsys.readouterr().err
+    assert (train / f"{first}.npz").stat().st_mtime_ns == built

@@ -221,6 +221,54 @@ def ensure_split(split: str, profile: str = "cpu", root: str | Path = "data",
     return load_split(split, profile, root)
 
 
+def split_scene_ids(split: str, profile: str = "cpu") -> list[str]:
+    """The scene ids of a split of ``profile``, in order, whether built or not."""
+    prof = get_data_profile(profile)
+    return [s.name for s in split_specs(split, prof.scenes_in(split), tiny=prof.tiny_scenes)]
+
+
+def ensure_scene(split: str, scene_id: str, profile: str = "cpu", root: str | Path = "data",
+                 build_missing: bool = True, log: Callable[[str], None] = print,
+                 switch: str = "") -> SceneData:
+    """One scene of a split, loaded; first built (one line logged saying what and where) if
+    its file is missing or stale and ``build_missing``, else the error says how to build it.
+    The file is the one :func:`build_split` writes (atomic, hash-checked), so an environment
+    that builds its scenes as episodes reach them and ``activerir build-data`` share them."""
+    prof = get_data_profile(profile)
+    specs = {s.name: s for s in split_specs(split, prof.scenes_in(split),
+                                            tiny=prof.tiny_scenes)}
+    if scene_id not in specs:
+        raise ValueError(f"unknown scene id {scene_id!r} in the {prof.name} {split} split; "
+                         f"available: {', '.join(specs)}")
+    spec = specs[scene_id]
+    path = split_dir(root, prof.name, split) / f"{scene_id}.npz"
+    h = config_hash(scene_config(spec, prof))
+    hint = f"run: activerir build-data --split {split} --profile {prof.name} --root {root}"
+    if not is_current(path, spec, prof):
+        if not build_missing:
+            off = f" (building on first use is off: {switch})" if switch else ""
+            if not path.exists():
+                raise FileNotFoundError(f"{path} is missing; {hint}{off}")
+            try:
+                SceneData.load(path, cfg_hash=h)
+            except StaleFileError as exc:
+                raise StaleFileError(f"{exc}; {hint}{off}") from exc
+            raise StaleFileError(f"{path} was built by another version or config; {hint}{off}")
+        threads = max(1, os.cpu_count() or 1)
+        on = f"; {switch} turns this off" if switch else ""
+        log(f"activerir: building scene {scene_id} ({'stale' if path.exists() else 'missing'}"
+            f", 1 of the {len(specs)} of the {prof.name} {split} split, the others as episodes "
+            f"reach them) -> {path}{on}")
+        scene_dir = Path(root) / prof.name / "scenes"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        scene_dir.mkdir(parents=True, exist_ok=True)
+        build_scene(spec, prof, path, threads, scene_dir)
+    try:
+        return SceneData.load(path, cfg_hash=h)
+    except StaleFileError as exc:
+        raise StaleFileError(f"{exc}; {hint}") from exc
+
+
 def load_split(split: str, profile: str = "cpu", root: str | Path = "data",
                num_scenes: int | None = None) -> list[SceneData]:
     """Load a built split; a clear error says how to build it if it is missing or stale."""

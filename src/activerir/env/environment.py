@@ -22,7 +22,7 @@ from activerir.acoustics.spectrogram import LOG_EPS
 from activerir.data.acoustic_model import AcousticModel
 from activerir.data.scene_data import SceneData
 from activerir.env.config import NUM_ACTIONS, EnvConfig, PoseNoise, RewardConfig
-from activerir.env.core import EpisodeBatch, draw_start
+from activerir.env.core import OPTION_KEYS, EpisodeBatch, draw_start
 from activerir.env.mapping import MAP_CHANNELS
 from activerir.env.models import NearestEchoModel
 from activerir.env.tables import EnvTables, build_env_tables, camera_config
@@ -103,6 +103,12 @@ def load_scenes(split: str, profile: str | None, data_root: str | Path | None,
     return scenes
 
 
+def _spec_profile(profile: str) -> str:
+    from activerir.data.profiles import get_data_profile
+
+    return get_data_profile(profile).spec_profile
+
+
 def check_model(model: AcousticModel, tables: EnvTables) -> None:
     spec = tables.scenes[0].scene.spec_profile
     if getattr(model, "spec_profile", None) != spec:
@@ -112,10 +118,27 @@ def check_model(model: AcousticModel, tables: EnvTables) -> None:
 
 
 def observation_space(tables: EnvTables, cfg: EnvConfig) -> spaces.Dict:
-    h = tables.image_size
-    s = cfg.map_size
     # the camera's range bounds every depth frame of every split (the tables clip to it)
     max_depth = float(camera_config(tables.scenes[0].scene).max_depth)
+    return _observation_space(tables.image_size, max_depth, tables.echo_shape, cfg)
+
+
+def profile_observation_space(profile: str, cfg: EnvConfig) -> spaces.Dict:
+    """The observation space of the scenes a dataset profile builds, before any is built:
+    :func:`observation_space` of their tables."""
+    from activerir.acoustics.spectrogram import get_profile
+    from activerir.data.profiles import get_data_profile
+    from activerir.vision.camera import CameraConfig
+
+    prof = get_data_profile(profile)
+    max_depth = float(CameraConfig(size=prof.image_size).max_depth)  # what build_scene renders
+    return _observation_space(cfg.image_size or prof.image_size, max_depth,
+                              tuple(get_profile(prof.spec_profile).shape), cfg)
+
+
+def _observation_space(h: int, max_depth: float, echo_shape: tuple[int, ...], cfg: EnvConfig
+                       ) -> spaces.Dict:
+    s = cfg.map_size
     unit = spaces.Box(0.0, 1.0, (1,), np.float32)
     return spaces.Dict({
         "rgb": spaces.Box(0, 255, (h, h, 3), np.uint8),
@@ -125,8 +148,7 @@ def observation_space(tables: EnvTables, cfg: EnvConfig) -> spaces.Dict:
                            np.array([POSE_BOUND, POSE_BOUND, 1, 1], np.float32), (4,),
                            np.float32),
         # 1 below log(eps): float32 rounding of log(0 + eps) must not leave the box
-        "echo": spaces.Box(float(np.log(LOG_EPS)) - 1.0, ECHO_HIGH, tables.echo_shape,
-                           np.float32),
+        "echo": spaces.Box(float(np.log(LOG_EPS)) - 1.0, ECHO_HIGH, echo_shape, np.float32),
         "time_left": unit,
         "samples_left": unit,
     })
@@ -157,6 +179,37 @@ def build_core(config: EnvConfig, num_envs: int, split: str, profile: str | None
     check_model(model, tables)
     core = EpisodeBatch(tables, config, num_envs, model if config.reward.needs_model else None)
     return tables, model, core
+
+
+class SplitOnDemand:
+    """A split's scenes, each loaded (built first if missing or stale) when an episode first
+    reaches it, with its tables: what a bare ``gym.make(ENV_ID)`` runs on, so that the first
+    observation waits for one scene, not the whole split."""
+
+    def __init__(self, split: str, profile: str | None, data_root: str | Path | None,
+                 build_missing: bool | None, cfg: EnvConfig) -> None:
+        from activerir.data.build import split_scene_ids
+
+        self.split, self.cfg = split, cfg
+        self.profile = profile or os.environ.get(PROFILE_VAR, "cpu")
+        self.root = data_root or os.environ.get(ROOT_VAR, "data")
+        self.build_missing = build_missing_default(build_missing)
+        self.scene_ids = split_scene_ids(split, self.profile)
+        if not self.scene_ids:
+            raise ValueError(f"split {split!r} has no scenes")
+        self._tables: dict[str, EnvTables] = {}
+
+    def tables(self, scene_id: str) -> EnvTables:
+        """The tables of scene ``scene_id`` alone, its file loaded or built on first use."""
+        if scene_id not in self._tables:
+            from activerir.data.build import ensure_scene
+
+            scene = ensure_scene(self.split, scene_id, self.profile, self.root,
+                                 self.build_missing,
+                                 log=lambda m: print(m, file=sys.stderr, flush=True),
+                                 switch=f"build_missing=False or {BUILD_VAR}=0")
+            self._tables[scene_id] = build_env_tables([scene], self.cfg)
+        return self._tables[scene_id]
 
 
 class ActiveAcousticSamplingEnv(gym.Env):
@@ -206,7 +259,10 @@ class ActiveAcousticSamplingEnv(gym.Env):
     ## Starting State
     Drawn from ``self.np_random`` (seed it with ``reset(seed=...)``): a scene uniform over the
     split, a graph node uniform over the scene, a heading uniform over the four. ``options``
-    may pin any of them: ``{"scene_id": ..., "node": ..., "heading": 0..3}``.
+    may pin any of them: ``{"scene_id": ..., "node": ..., "heading": 0..3}``. Without
+    ``scenes`` or ``tables`` the environment loads the split's scenes as episodes reach them,
+    building a missing or stale one first (one line on stderr says which): the first reset
+    waits for one scene, not the whole split; the same seed gives the same episode either way.
 
     ## Episode End
     Truncated after T = ``time_budget`` steps (``truncated=True``); never terminated (a spent
@@ -264,10 +320,27 @@ class ActiveAcousticSamplingEnv(gym.Env):
                                      image_size=image_size, map_size=map_size,
                                      pose_noise=pose_noise)
         self.split = split
-        self.tables, self.acoustic_model, self.core = build_core(
-            self.config, 1, split, profile, data_root, scenes, tables, acoustic_model,
-            build_missing)
-        self.observation_space = observation_space(self.tables, self.config)
+        self._on_demand: SplitOnDemand | None = None
+        if scenes is None and tables is None:
+            self._on_demand = SplitOnDemand(split, profile, data_root, build_missing,
+                                            self.config)
+            prof = self._on_demand.profile
+            self.acoustic_model = (acoustic_model if acoustic_model is not None else
+                                   NearestEchoModel(_spec_profile(prof)))
+            if getattr(self.acoustic_model, "spec_profile", None) != _spec_profile(prof):
+                raise ValueError(f"acoustic model predicts spectrogram profile "
+                                 f"{getattr(self.acoustic_model, 'spec_profile', None)!r} but "
+                                 f"the {prof} data is cut for {_spec_profile(prof)!r}; use a "
+                                 "model of that profile")
+            self.tables: EnvTables | None = None
+            self.core: EpisodeBatch | None = None
+            self._cores: dict[str, EpisodeBatch] = {}
+            self.observation_space = profile_observation_space(prof, self.config)
+        else:
+            self.tables, self.acoustic_model, self.core = build_core(
+                self.config, 1, split, profile, data_root, scenes, tables, acoustic_model,
+                build_missing)
+            self.observation_space = observation_space(self.tables, self.config)
         self.action_space = spaces.Discrete(NUM_ACTIONS)
         self._row = np.zeros(1, np.int64)
         self._over = False
@@ -276,6 +349,8 @@ class ActiveAcousticSamplingEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
         super().reset(seed=seed)
+        if self._on_demand is not None:
+            options = self._scene_on_demand(options)
         start = draw_start(self.np_random, self.tables, self.config, options)
         self.core.reset(self._row, [start])
         self._over = False
@@ -284,7 +359,7 @@ class ActiveAcousticSamplingEnv(gym.Env):
     def step(self, action: Any) -> tuple[dict[str, np.ndarray], float, bool, bool,
                                          dict[str, Any]]:
         a = check_action(action)
-        if not self.core.started[0]:
+        if self.core is None or not self.core.started[0]:
             raise RuntimeError("step() called before reset(); call reset() first")
         if self._over:
             raise RuntimeError(f"the episode is over (truncated after T="
@@ -297,6 +372,8 @@ class ActiveAcousticSamplingEnv(gym.Env):
     def render(self) -> np.ndarray | None:
         if self.render_mode != "rgb_array":
             return None
+        if self.core is None:
+            raise RuntimeError("render() called before reset(); call reset() first")
         from activerir.env.render import render_frame
 
         return render_frame(self.core, 0)
@@ -307,7 +384,34 @@ class ActiveAcousticSamplingEnv(gym.Env):
     # ------------------------------------------------------------------ helpers
     @property
     def scene_ids(self) -> list[str]:
+        """The scenes episodes may start in (the whole split, built or not)."""
+        if self._on_demand is not None:
+            return list(self._on_demand.scene_ids)
         return self.tables.scene_ids
+
+    def _scene_on_demand(self, options: dict[str, Any] | None) -> dict[str, Any]:
+        """Draw the episode's scene as :func:`draw_start` does (uniform over the split, from
+        ``self.np_random``), load or build it, and switch the tables and the episode batch to
+        it; returns ``options`` with the scene pinned, for draw_start to draw the rest."""
+        options = dict(options or {})
+        unknown = set(options) - set(OPTION_KEYS)
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; expected any of "
+                             f"{list(OPTION_KEYS)}")
+        ids = self._on_demand.scene_ids  # type: ignore[union-attr]
+        if options.get("scene_id") is None:
+            options["scene_id"] = ids[int(self.np_random.integers(len(ids)))]
+        elif str(options["scene_id"]) not in ids:
+            raise ValueError(f"unknown scene id {options['scene_id']!r}; available: "
+                             f"{', '.join(ids)}")
+        scene_id = str(options["scene_id"])
+        if scene_id not in self._cores:  # one episode batch per scene: its caches are kept
+            tables = self._on_demand.tables(scene_id)  # type: ignore[union-attr]
+            model = self.acoustic_model if self.config.reward.needs_model else None
+            self._cores[scene_id] = EpisodeBatch(tables, self.config, 1, model)
+        self.core = self._cores[scene_id]
+        self.tables = self.core.tables
+        return options
 
     def _observation(self) -> dict[str, np.ndarray]:
         return {k: v[0] for k, v in self.core.observe(self._row).items()}
