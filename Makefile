@@ -1,13 +1,18 @@
-# Both targets create .venv if missing and install the pinned project into it (idempotent).
+# Both targets create .venv if missing and install the pinned project into it (idempotent),
+# every package at the exact version constraints.txt locks (what CI tested).
 PY := .venv/bin/python
-STAMP := .venv/.installed-$(shell sha1sum pyproject.toml | cut -c1-12)
+STAMP := .venv/.installed-$(shell cat pyproject.toml constraints.txt | sha1sum | cut -c1-12)
+# make test runs the suite in a random order (pytest-randomly, seeded by the time; the seed is
+# printed in the header: rerun that order with PYTEST_ARGS='-p randomly --randomly-seed=N',
+# or the file order with PYTEST_ARGS='-p no:randomly')
+PYTEST_ARGS ?=
 
-.PHONY: demo test test-slow lint bench clean-venv
+.PHONY: demo test test-slow lint lock bench clean-venv
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml constraints.txt
 	@test -x $(PY) || python3 -m venv .venv
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[dev]'
+	$(PY) -m pip install -q -c constraints.txt --upgrade pip
+	$(PY) -m pip install -q -c constraints.txt -e '.[dev]'
 	@rm -f .venv/.installed-*; touch $(STAMP)
 
 demo: $(STAMP)
@@ -15,14 +20,23 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	.venv/bin/ruff check src tests
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -p randomly $(PYTEST_ARGS)
 
 test-slow: $(STAMP)
-	$(PY) -m pytest -q -m slow
+	$(PY) -m pytest -q -m slow $(PYTEST_ARGS)
 
 lint: $(STAMP)
 	.venv/bin/ruff check src tests
 	.venv/bin/mypy src
+
+# Regenerate the lock from what .venv holds now: after changing a pin in pyproject.toml,
+# install it without the lock (.venv/bin/pip install -e '.[dev]'), run make test, then make lock.
+lock:
+	@test -x $(PY) || { echo "make lock: no .venv; run make test first"; exit 1; }
+	@{ sed -n '/^#/p' constraints.txt; $(PY) -m pip freeze --all --exclude-editable \
+	   | grep -v -i '^activerir[= @]'; } > constraints.txt.new
+	@mv constraints.txt.new constraints.txt
+	@echo "constraints.txt: $$(grep -vc '^#' constraints.txt) packages"
 
 clean-venv:
 	rm -rf .venv

@@ -17,6 +17,10 @@ import torch
 # threads made single NAF fits take minutes instead of seconds.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+# One engine thread: a newly constructed engine context repeats its Monte-Carlo draws only on
+# one thread (reference.md Sec. 6; two fresh 2-thread contexts differed), so every render in
+# the tests (and the tiny dataset they build) comes out the same on every run of a machine.
+os.environ.setdefault("ACTIVERIR_ENGINE_THREADS", "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 TEST_DATA = Path(os.environ.get("ACTIVERIR_TEST_DATA", ROOT / ".cache" / "test-data"))

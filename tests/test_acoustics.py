@@ -16,6 +16,7 @@ from scipy.spatial.transform import Rotation
 from activerir.acoustics import metrics
 from activerir.acoustics.bench import bench_engine
 from activerir.acoustics.engine import (
+    THREADS_VAR,
     AcousticSimulator,
     EngineConfig,
     EngineError,
@@ -371,9 +372,16 @@ def test_unreadable_hrtf_file_fails_at_construction(tmp_path: Path) -> None:
         AcousticSimulator(shoebox((4, 3, 2.5)), EngineConfig(hrtf_sofa=str(bogus)))
 
 
-def test_engine_config_validation() -> None:
+def test_engine_config_validation(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(THREADS_VAR, raising=False)
     assert EngineConfig().thread_count == os.cpu_count()
     assert EngineConfig(threads=1).thread_count == 1
+    monkeypatch.setenv(THREADS_VAR, "3")
+    assert EngineConfig().thread_count == 3 and EngineConfig(threads=2).thread_count == 2
+    monkeypatch.setenv(THREADS_VAR, "-2")
+    with pytest.raises(ValueError, match=rf"\${THREADS_VAR}='-2': expected a positive"):
+        EngineConfig().thread_count  # noqa: B018 - the property reads the variable
+    monkeypatch.delenv(THREADS_VAR)
     for bad in ({"indirect_rays": 0}, {"length": -5}, {"threads": -1}, {"ear_height": np.nan},
                 {"hrtf_sofa": "/nonexistent/file.sofa"}):
         with pytest.raises(ValueError, match=next(iter(bad))):
@@ -417,7 +425,7 @@ def test_bench_engine_reports_both_timings() -> None:
     assert result["engine_ms_per_rir"] > 0 and result["wrapper_ms_per_rir"] > 0
     assert result["overhead_ratio"] == pytest.approx(
         result["wrapper_ms_per_rir"] / result["engine_ms_per_rir"])
-    assert result["n_pairs"] == 3 and result["threads"] == os.cpu_count()
+    assert result["n_pairs"] == 3 and result["threads"] == EngineConfig().thread_count
     assert (result["indirect_rays"], result["length"], result["sample_rate"]) == (500, 2000, FS)
     assert result["scene"] == "shoebox-6x5x3"
     # one engine call per pair on both sides: about 1 (0.76-1.24 measured on 2 loaded cores,

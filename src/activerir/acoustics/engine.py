@@ -34,12 +34,17 @@ import warnings
 import weakref
 from collections import deque
 from collections.abc import Callable, Iterator, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from activerir.acoustics.engine_config import (  # noqa: F401 - re-exported
+    THREADS_VAR,
+    EngineConfig,
+    default_threads,
+)
 from activerir.scenes.materials import engine_category, engine_material_database
 from activerir.scenes.scene import Scene
 from activerir.scenes.solids import enclosed_message, enclosing_faces
@@ -66,79 +71,6 @@ MAX_LISTENERS_PER_CALL = 64
 
 class EngineError(RuntimeError):
     """The acoustic engine failed (or returned garbage); the message says what and where."""
-
-
-@dataclass(frozen=True)
-class EngineConfig:
-    """Settings of the acoustic engine (SoundSpaces 2.0 uses 500 indirect rays)."""
-
-    sample_rate: int = 16_000
-    """Output sample rate (Hz)."""
-    indirect_rays: int = 500
-    """Rays traced from each listener for the reverberant part (the engine's default is 5000)."""
-    ray_depth: int = 200
-    """Most reflections per indirect ray."""
-    direct_rays: int = 500
-    """Rays used to estimate direct-sound visibility (occlusion and diffraction)."""
-    source_rays: int = 200
-    """Rays traced from each source (the bidirectional part of the path tracer)."""
-    threads: int = 0
-    """Engine threads; 0 uses every core (``os.cpu_count()``)."""
-    transmission: bool = True
-    """Let sound pass through surfaces by their transmission coefficient."""
-    diffraction: bool = True
-    """Model diffraction around edges."""
-    ear_height: float = 1.5
-    """Height (m) of the agent's ears and speaker; 2-D points are placed at it."""
-    listener_radius: float = 0.1
-    """Radius (m) of the listener's capture sphere."""
-    hrtf_sofa: str | None = None
-    """A SOFA file replacing the engine's built-in HRTF, or None for the built-in one."""
-    length: int = 8_000
-    """Samples in every output (cropped or zero-padded), e.g. a profile's ``raw_length``."""
-
-    def __post_init__(self) -> None:
-        positive = ("sample_rate", "indirect_rays", "ray_depth", "direct_rays", "source_rays",
-                    "length")
-        for name in positive:
-            value = getattr(self, name)
-            if not isinstance(value, int | np.integer) or value <= 0:
-                raise ValueError(f"EngineConfig.{name} must be a positive integer, got {value!r}")
-        if self.threads < 0:
-            raise ValueError(f"EngineConfig.threads must be >= 0 (0 = all cores), "
-                             f"got {self.threads}")
-        if not (math.isfinite(self.ear_height) and self.ear_height > 0):
-            raise ValueError(f"EngineConfig.ear_height must be a positive height in metres, "
-                             f"got {self.ear_height}")
-        if not (math.isfinite(self.listener_radius) and self.listener_radius > 0):
-            raise ValueError(f"EngineConfig.listener_radius must be positive (m), "
-                             f"got {self.listener_radius}")
-        if self.hrtf_sofa is not None and not Path(self.hrtf_sofa).is_file():
-            raise ValueError(f"EngineConfig.hrtf_sofa {self.hrtf_sofa!r} is not a file; give a "
-                             f"SOFA HRTF file or None for the built-in HRTF")
-
-    @property
-    def thread_count(self) -> int:
-        """The number of engine threads actually used."""
-        return self.threads or (os.cpu_count() or 1)
-
-    def engine_config(self) -> Any:
-        """This config as the engine's ``rlr_audio_propagation.Config``."""
-        import rlr_audio_propagation as rlr
-
-        cfg = rlr.Config()
-        cfg.sample_rate = float(self.sample_rate)
-        cfg.indirect_ray_count = int(self.indirect_rays)
-        cfg.indirect_ray_depth = int(self.ray_depth)
-        cfg.direct_ray_count = int(self.direct_rays)
-        cfg.source_ray_count = int(self.source_rays)
-        cfg.thread_count = int(self.thread_count)
-        cfg.transmission = int(self.transmission)
-        cfg.diffraction = int(self.diffraction)
-        # The engine does not honour max_ir_length as a cap (we crop ourselves), but keep it
-        # at least as long as the output so it never truncates what we keep.
-        cfg.max_ir_length = max(float(cfg.max_ir_length), self.length / self.sample_rate + 0.5)
-        return cfg
 
 
 # ---------------------------------------------------------------------------- pure helpers
@@ -597,3 +529,4 @@ def noise_floor(sim: AcousticSimulator, sources: np.ndarray, receivers: np.ndarr
     first = sim.render(sources, receivers)
     second = sim.render(sources, receivers)
     return float(stft_l1(stft_mag(first, profile), stft_mag(second, profile)).mean())
+

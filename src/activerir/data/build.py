@@ -172,7 +172,9 @@ def build_split(config: BuildConfig, log: Callable[[str], None] = print) -> list
     if not todo:
         return paths
     workers = max(1, min(config.workers, len(todo)))
-    threads = config.threads or max(1, (os.cpu_count() or 1) // workers)
+    from activerir.acoustics.engine_config import default_threads
+
+    threads = config.threads or max(1, default_threads() // workers)
     jobs = [(s, profile, str(p), threads, str(scene_dir)) for s, p in todo]
     from tqdm import tqdm
 
@@ -254,7 +256,9 @@ def ensure_scene(split: str, scene_id: str, profile: str = "cpu", root: str | Pa
             except StaleFileError as exc:
                 raise StaleFileError(f"{exc}; {hint}{off}") from exc
             raise StaleFileError(f"{path} was built by another version or config; {hint}{off}")
-        threads = max(1, os.cpu_count() or 1)
+        from activerir.acoustics.engine_config import default_threads
+
+        threads = default_threads()
         on = f"; {switch} turns this off" if switch else ""
         log(f"activerir: building scene {scene_id} ({'stale' if path.exists() else 'missing'}"
             f", 1 of the {len(specs)} of the {prof.name} {split} split, the others as episodes "
