@@ -2,9 +2,12 @@
 # every package at the exact version constraints.txt locks (what CI tested).
 PY := .venv/bin/python
 STAMP := .venv/.installed-$(shell cat pyproject.toml constraints.txt | sha1sum | cut -c1-12)
-# make test runs the suite in a random order (pytest-randomly, seeded by the time; the seed is
-# printed in the header: rerun that order with PYTEST_ARGS='-p randomly --randomly-seed=N',
-# or the file order with PYTEST_ARGS='-p no:randomly')
+# make test runs the suite once, in a random order (pytest-randomly) drawn from SEED, which it
+# prints: `make test SEED=N` reruns that order; pytest without make runs in a random order too
+# (-p no:randomly for the file order).
+ifndef SEED
+SEED := $(shell od -An -N4 -tu4 /dev/urandom | tr -d ' ')
+endif
 PYTEST_ARGS ?=
 
 .PHONY: demo test test-slow lint lock bench clean-venv
@@ -20,7 +23,8 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	.venv/bin/ruff check src tests
-	$(PY) -m pytest -q -p randomly $(PYTEST_ARGS)
+	@echo "make test: the tests in a random order, seed $(SEED) (make test SEED=$(SEED) repeats it)"
+	$(PY) -m pytest -q -p randomly --randomly-seed=$(SEED) $(PYTEST_ARGS)
 
 test-slow: $(STAMP)
 	$(PY) -m pytest -q -m slow $(PYTEST_ARGS)

@@ -56,3 +56,10 @@ def tiny_data(tiny_root: Path):
     """The tiny dataset as {split: list[SceneData]} (the same objects in every test: do not
     modify them)."""
     return _loaded_tiny_data()
+
+
+@pytest.fixture(autouse=True)
+def _torch_seeded() -> None:
+    """Every test starts from the same torch random state whatever ran before it (the suite
+    runs in a random order: an unseeded model's weights would otherwise follow the order)."""
+    torch.manual_seed(0)
