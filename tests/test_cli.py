@@ -132,3 +132,40 @@ def test_changed_flags_replay_to_the_same_config() -> None:
     add_dataclass_args(parser, TrainPolicyArgs)
     assert from_args(TrainPolicyArgs, parser.parse_args(shlex.split(flags))) == cfg
     assert changed_flags(TrainPolicyArgs()) == ""
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    # issue 23: a negative thread count reached torch.set_num_threads (RuntimeError traceback)
+    (["distill-renderer", "--threads=-1"], "argument --threads: expected an integer >= 0, got -1"),
+    (["build-data", "--workers", "0"], "argument --workers: expected an integer >= 1, got 0"),
+    (["eval-headroom", "--context-sizes", "1,0,5"],
+     "argument --context-sizes: expected an integer >= 1, got 0"),
+    (["train-policy", "--lr", "nan"], "argument --lr: expected a finite number, got nan"),
+    (["train-renderer", "--grad-clip=-1"], "argument --grad-clip: expected a number >= 0"),
+])
+def test_regression_bad_numbers_are_refused_where_options_are_parsed(
+        argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as info:
+        main(argv)
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and message in err, err
+    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith(
+        f"activerir {argv[0]}: error: argument")
+
+
+def test_zero_where_it_means_something_and_signed_angles_parse() -> None:
+    """0 passes where it is a documented value (threads: torch's default; val-every: only at the
+    end); an angle may be negative."""
+    import argparse
+
+    from activerir.cliargs import add_dataclass_args
+    from activerir.product.cli import AcousticMapArgs
+    from activerir.training.policy import TrainPolicyArgs
+
+    for cls, argv, field, value in ((TrainPolicyArgs, ["--threads", "0", "--val-every=0"],
+                                     "val_every", 0),
+                                    (AcousticMapArgs, ["--context", "c.acx", "--heading=-90"],
+                                     "heading", -90.0)):
+        parser = argparse.ArgumentParser()
+        add_dataclass_args(parser, cls)
+        assert getattr(parser.parse_args(argv), field) == value
