@@ -351,8 +351,9 @@ class ActiveAcousticSamplingEnv(gym.Env):
         super().reset(seed=seed)
         if self._on_demand is not None:
             options = self._scene_on_demand(options)
-        start = draw_start(self.np_random, self.tables, self.config, options)
-        self.core.reset(self._row, [start])
+        core = self._batch()
+        start = draw_start(self.np_random, core.tables, self.config, options)
+        core.reset(self._row, [start])
         self._over = False
         return self._observation(), self._info()
 
@@ -387,7 +388,14 @@ class ActiveAcousticSamplingEnv(gym.Env):
         """The scenes episodes may start in (the whole split, built or not)."""
         if self._on_demand is not None:
             return list(self._on_demand.scene_ids)
-        return self.tables.scene_ids
+        return self._batch().tables.scene_ids
+
+    def _batch(self) -> EpisodeBatch:
+        """The episode batch of the current scene (RuntimeError before the first reset of an
+        environment that loads its scenes as episodes reach them)."""
+        if self.core is None:
+            raise RuntimeError("no episode yet: call reset() first")
+        return self.core
 
     def _scene_on_demand(self, options: dict[str, Any] | None) -> dict[str, Any]:
         """Draw the episode's scene as :func:`draw_start` does (uniform over the split, from
@@ -414,7 +422,7 @@ class ActiveAcousticSamplingEnv(gym.Env):
         return options
 
     def _observation(self) -> dict[str, np.ndarray]:
-        return {k: v[0] for k, v in self.core.observe(self._row).items()}
+        return {k: v[0] for k, v in self._batch().observe(self._row).items()}
 
     def _info(self) -> dict[str, Any]:
-        return self.core.episode_info(0)
+        return self._batch().episode_info(0)
