@@ -192,16 +192,20 @@ def test_predicted_energy_map_follows_the_engines(explored_full: Path, tmp_path:
                 "energy", "--renders", 4, "--every-source", "--out", out]) == 0
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     summary = json.loads(out.with_suffix(".json").read_text())
+    # The engine's maps are Monte-Carlo draws: seeded here (one engine thread, a new context
+    # per map: conftest), and the bounds set from their spread, 22 maps of independent draws
+    # (same context, one thread): r 0.80 to 0.85 for this source (bound 0.6, 0.2 below the
+    # lowest); the distance correlations -0.96 to -0.92 for the engine's (bound -0.5).
     assert summary["nodes"] == 19 and summary["pearson_r"] > 0.6, summary
     pred, eng = np.array(summary["predicted"]), np.array(summary["engine"])
     # energy falls with distance from the source in both maps
     d = np.linalg.norm(np.array(summary["node_xy"]) - [3.5, 1.5], axis=1)
     assert np.corrcoef(d, pred)[0, 1] < -0.5 and np.corrcoef(d, eng)[0, 1] < -0.5
-    # Acceptance 3, over every node of the graph as the source: one map's r moves by about
-    # +-0.02 between runs (the engine's 4 renders are Monte-Carlo draws), and a third of the
-    # sources sit within that of 0.8 with this context (12 to 16 of 19 at 0.8 over four runs), so
-    # the bound is on the median map (0.85-0.86 measured, BENCHMARKS.md "The explored acoustic
-    # model") and on three quarters of the maps at 0.75 (16 or 17 of 19 in three runs).
+    # Acceptance 3, over every node of the graph as the source: a single map's r is too close to
+    # 0.8 for some sources to bound each one, so the bounds are on the median map and on three
+    # quarters of the maps at 0.75. Measured over 22 independent draws of all 19 maps: median
+    # 0.886 to 0.909 (bound 0.8, 0.086 below the lowest), every map at 0.75 or more in all 22
+    # (bound: three quarters of them).
     every = summary["every_source"]
     assert every["sources"] == every["scored"] == 19, every
     assert every["median"] >= 0.8, every
