@@ -340,10 +340,18 @@ def test_dry_test_signal_is_deterministic_broadband_and_unclipped(dry: Path) -> 
     assert min(bands) > 1e-3 * max(bands)  # the sweep covers low, mid and high bands
 
 
-def test_regression_test_signal_of_infinite_length_is_refused(tmp_path: Path) -> None:
+def test_regression_test_signal_of_infinite_length_is_refused(
+        tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """``test-signal --seconds=1e400`` (inf) reached ``int(round(inf))`` in the signal maker and
-    ended in an OverflowError traceback (found by the CLI fuzzer); lengths are now bounded."""
-    for bad in ("1e400", "nan", "1", "601"):
+    ended in an OverflowError traceback (found by the CLI fuzzer); lengths are now bounded, and
+    a number that is not finite is refused where every command's options are parsed."""
+    for bad in ("1e400", "nan"):  # argparse's error: exit status 2, the value named
+        out = tmp_path / f"dry-{bad}.wav"
+        with pytest.raises(SystemExit) as exc:
+            run(["test-signal", f"--seconds={bad}", "--out", out])
+        assert exc.value.code == 2 and not out.exists()
+        assert "argument --seconds: expected a finite number" in capsys.readouterr().err
+    for bad in ("1", "601"):
         out = tmp_path / f"dry-{bad}.wav"
         with pytest.raises(SystemExit) as exc:
             run(["test-signal", f"--seconds={bad}", "--out", out])
