@@ -35,12 +35,19 @@ def test_training_writes_checkpoints_config_and_history(run):
     assert load_checkpoint(out / "last.pt").step == 4
 
 
-def test_resume_continues_from_the_last_step(run):
+def test_resume_continues_from_the_last_step(run, tmp_path):
+    """Resumed in a copy of the run's folder: the shared run stays as its fixture wrote it
+    (resumed in place, it made the tests after this one, in a random order, read step 6)."""
+    import shutil
+
     args, out, _ = run
-    more = train_renderer(replace(args, steps=6, resume=True))
+    copy = tmp_path / "resumed"
+    shutil.copytree(out, copy)
+    more = train_renderer(replace(args, out=str(copy), steps=6, resume=True))
     assert more["step"] == 6
     assert [h["step"] for h in more["history"]] == [6]  # steps 5..6, validated at 6
-    assert load_checkpoint(out / "last.pt").step == 6
+    assert load_checkpoint(copy / "last.pt").step == 6
+    assert load_checkpoint(out / "last.pt").step == 4
 
 
 def test_resume_reaches_the_parameters_of_an_uninterrupted_run(run, tmp_path):
