@@ -6,6 +6,7 @@ corrupt file is rebuilt, never used), so a second test run starts at once.
 
 from __future__ import annotations
 
+import functools
 import os
 from pathlib import Path
 
@@ -16,14 +17,18 @@ import torch
 # threads made single NAF fits take minutes instead of seconds.
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 torch.set_num_threads(int(os.environ["OMP_NUM_THREADS"]))
+# One engine thread: a newly constructed engine context repeats its Monte-Carlo draws only on
+# one thread (reference.md Sec. 6; two fresh 2-thread contexts differed), so every render in
+# the tests (and the tiny dataset they build) comes out the same on every run of a machine.
+os.environ.setdefault("ACTIVERIR_ENGINE_THREADS", "1")
 
 ROOT = Path(__file__).resolve().parents[1]
 TEST_DATA = Path(os.environ.get("ACTIVERIR_TEST_DATA", ROOT / ".cache" / "test-data"))
 
 
-@pytest.fixture(scope="session")
-def tiny_root() -> Path:
-    """Root folder holding the tiny dataset's train, val and test splits."""
+# Built and loaded once per test process (cached here, so a fixture of any scope may use them).
+@functools.cache
+def _built_tiny_root() -> Path:
     from activerir.data.build import BuildConfig, build_split
 
     for split in ("train", "val", "test"):
@@ -32,9 +37,29 @@ def tiny_root() -> Path:
     return TEST_DATA
 
 
-@pytest.fixture(scope="session")
-def tiny_data(tiny_root: Path):
-    """The tiny dataset as {split: list[SceneData]}."""
+@functools.cache
+def _loaded_tiny_data() -> dict:
     from activerir.data.build import load_split
 
-    return {s: load_split(s, "tiny", tiny_root) for s in ("train", "val", "test")}
+    root = _built_tiny_root()
+    return {s: load_split(s, "tiny", root) for s in ("train", "val", "test")}
+
+
+@pytest.fixture(scope="package")
+def tiny_root() -> Path:
+    """Root folder holding the tiny dataset's train, val and test splits."""
+    return _built_tiny_root()
+
+
+@pytest.fixture(scope="package")
+def tiny_data(tiny_root: Path):
+    """The tiny dataset as {split: list[SceneData]} (the same objects in every test: do not
+    modify them)."""
+    return _loaded_tiny_data()
+
+
+@pytest.fixture(autouse=True)
+def _torch_seeded() -> None:
+    """Every test starts from the same torch random state whatever ran before it (the suite
+    runs in a random order: an unseeded model's weights would otherwise follow the order)."""
+    torch.manual_seed(0)
