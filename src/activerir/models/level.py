@@ -238,13 +238,28 @@ def is_level(path: str | Path) -> bool:
     return isinstance(payload, dict) and payload.get("kind") == "level-corrector"
 
 
-def fit_level_net(x: np.ndarray, y: np.ndarray, w: np.ndarray, grid: CellGrid,
-                  config: LevelConfig = LevelConfig(), progress: bool = False) -> LevelNet:
-    """Fit on features ``x`` (N, D), target log ratios ``y`` (N, 2, nf, nt) and per-cell
-    weights ``w`` (same shape as y: how much each cell's level weighs in the STFT L1)."""
+def cell_l1(gains: torch.Tensor, pred_lv: torch.Tensor, gt_lv: torch.Tensor,
+            mask: torch.Tensor, area: torch.Tensor) -> torch.Tensor:
+    """The STFT L1 between cell means, summed over each query's cells: what the gains must
+    lower. Over-prediction costs what was predicted, under-prediction what was missed, as in
+    the metric (a weight on the true level alone would let over-predicted silent cells pass)."""
+    err = (torch.exp(pred_lv + gains) - torch.exp(gt_lv)).abs() * area * mask
+    return err.sum(dim=(-3, -2, -1)) / area.sum() / 2.0
+
+
+def fit_level_net(x: np.ndarray, pred_lv: np.ndarray, gt_lv: np.ndarray, mask: np.ndarray,
+                  grid: CellGrid, config: LevelConfig = LevelConfig(),
+                  progress: bool = False) -> LevelNet:
+    """Fit on features ``x`` (N, D), the base prediction's cell levels ``pred_lv`` and the true
+    ones ``gt_lv`` (N, 2, nf, nt), minimising :func:`cell_l1`; ``mask`` (same shape, 0 or 1)
+    leaves cells out (one render's first 31 ms, say)."""
     torch.manual_seed(config.seed)
     net = LevelNet(x.shape[1], grid, config)
-    xt, yt, wt = (torch.as_tensor(a, dtype=torch.float32) for a in (x, y, w))
+    xt, pt, gt, mt = (torch.as_tensor(a, dtype=torch.float32) for a in (x, pred_lv, gt_lv, mask))
+    mt = mt.clone()
+    mt[..., :config.first_band] = 0.0
+    area = torch.as_tensor(np.outer(np.diff(grid.f_edges), np.diff(grid.t_edges)),
+                           dtype=torch.float32)
     net.mu.copy_(xt.mean(0))
     sd = xt.std(0)
     # a feature constant in the examples (one context size, say) is left unscaled, so that a
@@ -260,9 +275,7 @@ def fit_level_net(x: np.ndarray, y: np.ndarray, w: np.ndarray, grid: CellGrid,
         perm = torch.randperm(len(xt), generator=gen)
         for i in range(0, len(xt) - config.batch + 1, config.batch):
             b = perm[i:i + config.batch]
-            wb = wt[b][..., config.first_band:]
-            err = (net(xt[b]) - yt[b])[..., config.first_band:]
-            loss = (wb * err ** 2).sum() / wb.sum()
+            loss = cell_l1(net(xt[b]), pt[b], gt[b], mt[b], area).mean()
             opt.zero_grad()
             loss.backward()
             opt.step()

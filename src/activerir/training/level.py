@@ -26,6 +26,7 @@ from activerir.data.scene_data import SceneData
 from activerir.models.level import (
     CellGrid,
     LevelConfig,
+    cell_l1,
     fit_level_net,
     level_features,
 )
@@ -54,21 +55,16 @@ class FitLevelArgs:
     progress: bool = True  # show progress bars
 
 
-def _cell_weights(grid: CellGrid, gt_levels: np.ndarray) -> np.ndarray:
-    area = np.outer(np.diff(grid.f_edges), np.diff(grid.t_edges)).astype(np.float32)
-    mass = np.exp(gt_levels) * area  # (..., nf, nt) summed magnitude per cell
-    return mass / mass.sum(axis=(-3, -2, -1), keepdims=True)
-
-
 def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
-                   a: FitLevelArgs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(x, y, w) of one scene: features, target log ratios and cell weights."""
+                   a: FitLevelArgs) -> tuple[np.ndarray, ...]:
+    """(x, pred_lv, gt_lv, mask) of one scene: features, the base prediction's and the true cell
+    levels, and which cells count (1) or not (0)."""
     echo_mag = echo_mags(d)
     pool_lv = grid.levels(stft_mag(d.pool_wave.astype(np.float32), d.spec_profile).numpy())
     eval_lv = grid.levels(d.eval_clean.mean)
     rng = np.random.default_rng([a.seed, 17, si])  # not the evaluation's context draws
     n = d.num_nodes * 4
-    xs, ys, ws = [], [], []
+    xs, ps, gs, ms = [], [], [], []
     for r in range(a.contexts_per_scene):
         size = min(a.sizes[r % len(a.sizes)], n)
         ctx = context_from_indices(d, rng.choice(n, size=size, replace=False), echo_mag)
@@ -79,12 +75,13 @@ def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
         gt = np.concatenate([pool_lv[rows], eval_lv])
         pred_lv = grid.levels(np.asarray(base.predict(ctx, q), np.float32))
         xs.append(level_features(grid, ctx, q, pred_lv))
-        ys.append(gt - pred_lv)
-        w = _cell_weights(grid, gt)
+        ps.append(pred_lv)
+        gs.append(gt)
+        m = np.ones_like(gt)
         if a.clean_early:  # one render's first 31 ms scatter by 13 dB for one pair in ten
-            w[: len(rows), ..., :2] = 0.0
-        ws.append(w)
-    return np.concatenate(xs), np.concatenate(ys), np.concatenate(ws)
+            m[: len(rows), ..., :2] = 0.0
+        ms.append(m)
+    return tuple(np.concatenate(v) for v in (xs, ps, gs, ms))
 
 
 def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
@@ -101,23 +98,25 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     parts = [scene_examples(d, si, base, grid, a)
              for si, d in enumerate(tqdm(scenes, desc="level examples", unit="scene",
                                          disable=not a.progress))]
-    x, y, w = (np.concatenate(p) for p in zip(*parts, strict=True))
+    x, pred_lv, gt_lv, mask = (np.concatenate(p) for p in zip(*parts, strict=True))
     t_data = time.perf_counter() - t0
     cfg = LevelConfig(hidden=a.hidden, epochs=a.epochs, seed=a.seed, first_band=a.first_band)
-    net = fit_level_net(x, y, w, grid, cfg, progress=a.progress)
+    net = fit_level_net(x, pred_lv, gt_lv, mask, grid, cfg, progress=a.progress)
     t_fit = time.perf_counter() - t0 - t_data
     val = load_split(a.val_split, a.profile, a.root, a.val_scenes)
-    vx, vy, vw = (np.concatenate(p) for p in zip(
+    vx, vp, vg, vm = (torch.as_tensor(np.concatenate(p)) for p in zip(
         *[scene_examples(d, 1000 + si, base, grid, a) for si, d in enumerate(val)], strict=True))
+    area = torch.as_tensor(np.outer(np.diff(grid.f_edges), np.diff(grid.t_edges)),
+                           dtype=torch.float32)
     with torch.no_grad():
-        g = net(torch.from_numpy(vx)).numpy()
-    wsum = vw.sum()
+        g = net(vx)
+        before = float(cell_l1(torch.zeros_like(g), vp, vg, vm, area).mean())
+        after = float(cell_l1(g, vp, vg, vm, area).mean())
     report = {
         "args": asdict(a), "examples": len(x), "features": x.shape[1],
         "grid": asdict(grid), "seconds": {"examples": t_data, "fit": t_fit},
-        "val": {"scenes": len(val), "examples": len(vx),
-                "weighted_mse_uncorrected": float((vw * vy ** 2).sum() / wsum),
-                "weighted_mse_corrected": float((vw * (g - vy) ** 2).sum() / wsum)},
+        "val": {"scenes": len(val), "examples": len(vx), "cell_l1_uncorrected": before,
+                "cell_l1_corrected": after},
     }
     net.save(a.out, {"base": a.model, "split": a.split, "scenes": len(scenes),
                      "report": {k: v for k, v in report.items() if k != "args"}})
