@@ -70,7 +70,7 @@ def test_in_sight_is_blocked_by_a_wall_and_not_by_the_room() -> None:
 def _examples(d, mags, base, grid, gain: float, reps: int = 8):
     rng = np.random.default_rng(0)
     n = d.num_nodes * 4
-    xs, ys, ctxs = [], [], []
+    xs, ps, ctxs = [], [], []
     late = np.zeros((2, *grid.shape), np.float32)
     late[..., 2:] = gain  # frame bands from 31 ms on
     for _ in range(reps):
@@ -80,9 +80,9 @@ def _examples(d, mags, base, grid, gain: float, reps: int = 8):
         ctxs.append(ctx)
         pred = np.asarray(base.predict(ctx, q), np.float32)
         xs.append(level_features(grid, ctx, q, grid.levels(pred)))
-        ys.append(np.broadcast_to(late, (len(q), *late.shape)))
-    x, y = np.concatenate(xs), np.concatenate(ys)
-    return x, y, np.ones_like(y), ctxs
+        ps.append(grid.levels(pred))
+    x, p = np.concatenate(xs), np.concatenate(ps)
+    return x, p, p + late, np.ones_like(p), ctxs
 
 
 def test_corrector_starts_as_the_base_and_learns_a_known_gain(scene, tmp_path) -> None:
@@ -90,11 +90,11 @@ def test_corrector_starts_as_the_base_and_learns_a_known_gain(scene, tmp_path) -
     base = MeanEchoModel(spec_profile=d.spec_profile)
     grid = CellGrid.for_profile(d.spec_profile)
     q = eval_queries(d)
-    x, y, w, contexts = _examples(d, mags, base, grid, gain=0.7)
+    x, pred_lv, gt_lv, mask, contexts = _examples(d, mags, base, grid, gain=0.7)
     ctx = contexts[0]
     untrained = LevelCorrectedModel(base, LevelNet(x.shape[1], grid, LevelConfig()))
     assert np.allclose(untrained.predict(ctx, q), base.predict(ctx, q))  # zero-initialised
-    net = fit_level_net(x, y, w, grid, LevelConfig(epochs=60, batch=32, hidden=32))
+    net = fit_level_net(x, pred_lv, gt_lv, mask, grid, LevelConfig(epochs=60, batch=32, hidden=32))
     model = LevelCorrectedModel(base, net)
     ratio = model.predict(ctx, q) / base.predict(ctx, q)
     assert np.allclose(ratio[..., 4:], np.exp(0.7), rtol=0.1)  # frames from 31 ms: scaled

@@ -1,12 +1,13 @@
 """``activerir fit-level``: fit the level corrector (:mod:`activerir.models.level`) on a split.
 
-Examples are drawn per training scene: uniformly random contexts of several sizes (1 to 80
+Examples are drawn per training scene: uniformly random contexts of several sizes (1 to 200
 samples), and for each the base renderer's prediction on a subset of the scene's training
-pool (single renders) and on its evaluation queries (the low-noise ground truth). The target
-is the log ratio of each cell's true level to the predicted one; cells weigh by their share
-of the STFT L1 (their magnitude mass). Its weighted error on the validation split (``--val-split``),
-uncorrected and corrected, is printed and kept beside the weights; ``activerir eval-headroom
---level PATH`` scores the corrected renderer by frame band.
+pool (single renders) and on its evaluation queries (the low-noise ground truth). The net
+learns each cell's log gain by minimising the STFT L1 between cell means
+(:func:`~activerir.models.level.cell_l1`); one render's first 31 ms are too noisy to learn
+from, so those cells learn from the low-noise targets only. Its error on the validation split
+(``--val-split``), uncorrected and corrected, is printed and kept beside the weights with a
+card; ``activerir eval-headroom --model PATH`` scores the corrected renderer by frame band.
 """
 
 from __future__ import annotations
@@ -46,9 +47,9 @@ class FitLevelArgs:
     contexts_per_scene: int = 12  # random contexts per fitting scene
     sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80, 200)  # context sizes, in turn
     pool_queries: int = 200  # training-pool queries per context (single renders)
-    hidden: int = 256  # the MLP's width
-    epochs: int = 40  # passes over the examples
-    first_band: int = 2  # frame bands before this one are left to the base renderer
+    hidden: int = 512  # the MLP's width
+    epochs: int = 5  # passes over the examples (more overfit on 24 scenes: 10 and 20 worse)
+    first_band: int = 0  # frame bands before this one are left to the base renderer
     clean_early: bool = True  # frame bands before 2 learn from low-noise targets only
     seed: int = 0  # contexts, query subsets, initialisation
     out: str = "runs/level/level.pt"  # the fitted corrector (a JSON report beside it)
@@ -113,7 +114,7 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
         before = float(cell_l1(torch.zeros_like(g), vp, vg, vm, area).mean())
         after = float(cell_l1(g, vp, vg, vm, area).mean())
     report = {
-        "args": asdict(a), "examples": len(x), "features": x.shape[1],
+        "args": asdict(a), "scenes": len(scenes), "examples": len(x), "features": x.shape[1],
         "grid": asdict(grid), "seconds": {"examples": t_data, "fit": t_fit},
         "val": {"scenes": len(val), "examples": len(vx), "cell_l1_uncorrected": before,
                 "cell_l1_corrected": after},
@@ -123,7 +124,37 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     from activerir.io import write_json_atomic
 
     write_json_atomic(Path(a.out).with_suffix(".json"), report)
+    write_card(a, report)
     return report
+
+
+def write_card(a: FitLevelArgs, report: dict[str, object]) -> None:
+    """``<out>.card.json`` and ``.card.md`` beside the weights: command, data, config, score."""
+    import sys
+
+    from activerir.io import file_digest, write_json_atomic, write_text_atomic
+
+    out = Path(a.out)
+    val = report["val"]  # type: ignore[index]
+    card = {
+        "name": out.name, "kind": "level-corrector", "digest": file_digest(out),
+        "command": "activerir fit-level " + " ".join(sys.argv[2:]) if sys.argv[1:2] == [
+            "fit-level"] else "activerir fit-level (from Python)",
+        "args": asdict(a), "base": a.model, "fitted_on": f"{a.profile} {a.split} split "
+        f"({report['scenes']} scenes, {report['examples']} examples)",
+        "validation": val, "seconds": report["seconds"],
+    }
+    write_json_atomic(out.with_suffix(".card.json"), card)
+    lines = [f"# {out.name}: level corrector over `{a.model}`", "",
+             f"- made by: `{card['command']}`", f"- fitted on: {card['fitted_on']}",
+             f"- config: hidden {a.hidden}, epochs {a.epochs}, first band {a.first_band}, "
+             f"clean early {a.clean_early}, contexts per scene {a.contexts_per_scene} of sizes "
+             f"{', '.join(map(str, a.sizes))}, {a.pool_queries} pool queries per context",
+             f"- validation ({val['scenes']} {a.val_split} scenes): cell-mean STFT L1 "
+             f"{1e3 * val['cell_l1_uncorrected']:.3f}e-3 uncorrected -> "
+             f"{1e3 * val['cell_l1_corrected']:.3f}e-3 corrected",
+             f"- compute: {sum(report['seconds'].values()):.0f} s on the CPU"]  # type: ignore
+    write_text_atomic(out.with_suffix(".card.md"), "\n".join(lines) + "\n")
 
 
 def cmd_fit_level(a: FitLevelArgs) -> int:
