@@ -10,6 +10,8 @@
   ``reward_errors_ms_60q_ctx20``: what the RL reward calls (since 2026-12-17),
   :class:`~activerir.models.acoustic.ViewErrors` scoring the 60 predictions of a 20-sample
   context whose views' per-view work is kept (as in training, once every view was seen);
+- ``level_predict_ms_60q_ctx20``: the same call through the level corrector over it
+  (:mod:`activerir.models.level`, the committed renderer's structure), and its overhead;
 - ``matmul512_ms`` and ``predict_ratio_vs_matmul512``: a 512 x 512 matmul measured in the same
   run, so a loaded machine shows in both; ``mean_echo_predict_ms``: the mean-echo baseline;
 - ``train_samples_per_s``: training datapoints (20 context samples, 60 queries each) per second
@@ -110,6 +112,20 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
         reward = _timed(lambda: views.errors(ids, 0, queries, target), reps)
         mean_model = MeanEchoModel(cfg.spec_profile)
         base = _timed(lambda: mean_model.predict(ctx, queries), reps)
+        # the level corrector over it (the committed renderer's structure, random weights)
+        from activerir.models.level import (
+            CellGrid,
+            LevelConfig,
+            LevelCorrectedModel,
+            LevelNet,
+            level_features,
+        )
+
+        grid = CellGrid.for_profile(cfg.spec_profile)
+        dim = level_features(grid, ctx, queries, grid.levels(adapter.predict(ctx, queries)))
+        level = LevelCorrectedModel(adapter, LevelNet(dim.shape[1], grid, LevelConfig()))
+        cold_level = _timed(lambda: level.predict(ctx, queries), reps,
+                            setup=adapter.clear_cache)
         a, b = torch.randn(512, 512), torch.randn(512, 512)
         matmul = _timed(lambda: a @ b, reps)  # a fixed reference: shows the machine's speed
 
@@ -155,6 +171,8 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
             "predict_ms_60q_ctx20_grown_by_one": round(grown["median"], 2),
             "predict_grown_ms_min": round(grown["min"], 2),
             "reward_errors_ms_60q_ctx20": round(reward["median"], 2),
+            "level_predict_ms_60q_ctx20": round(cold_level["median"], 2),
+            "level_overhead_ms": round(cold_level["median"] - cold["median"], 2),
             "mean_echo_predict_ms": round(base["median"], 3),
             "matmul512_ms": round(matmul["median"], 3),
             "predict_ratio_vs_matmul512": round(cold["median"] / max(matmul["median"], 1e-6), 1),

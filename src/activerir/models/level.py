@@ -158,7 +158,7 @@ def _sight_features(context: Context, queries: Queries) -> list[np.ndarray]:
 class LevelConfig:
     """The corrector's network and its training."""
 
-    hidden: int = 256  # width of the two hidden layers
+    hidden: int = 512  # width of the two hidden layers
     epochs: int = 40  # passes over the training examples
     batch: int = 512  # examples per step
     lr: float = 2e-3  # Adam learning rate (cosine to zero)
