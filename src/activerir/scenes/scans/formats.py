@@ -3,7 +3,8 @@
 Each reader returns a :class:`RawScan`: the triangles in the file's own frame and, per face,
 the dataset's category name (and an object id where the format has one, so that messages can
 name a wall). Mapping names to our labels, the up axis and holes are the importer's business
-(:mod:`activerir.scenes.scans.importer`). Which files each format needs is in ``docs/scans.md``.
+(:mod:`activerir.scenes.scans.importer`). Which files each format needs is in the README,
+"Your own scans".
 """
 
 from __future__ import annotations

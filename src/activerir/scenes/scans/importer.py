@@ -119,7 +119,7 @@ def detect_up(path: Path, vertices: np.ndarray, faces: np.ndarray, floor: np.nda
 
 def import_scan(path: str | Path, options: ScanOptions = ScanOptions(), *,
                 name: str | None = None) -> Scene:
-    """Read a ScanNet, Matterport3D, HM3D or Replica scan (see ``docs/scans.md``).
+    """Read a ScanNet, Matterport3D, HM3D or Replica scan (see the README, "Your own scans").
 
     Raises:
         FileNotFoundError: the file or a side file it needs is missing.
@@ -138,7 +138,8 @@ def import_scan(path: str | Path, options: ScanOptions = ScanOptions(), *,
     fmt = options.format or detect_format(path)
     if fmt is None:
         raise ValueError(f"{path}: not a scan format activerir recognises ({', '.join(FORMATS)}"
-                         "; see docs/scans.md); give --format, or import it as a plain mesh")
+                         "; see the README, \"Your own scans\"); give --format, or import it "
+                         "as a plain mesh")
     raw = read_scan(path, fmt)
     user = load_label_map(options.label_map) if options.label_map else None
     labels, mats, names, specs, unmapped = _mapped(raw, path, user)
