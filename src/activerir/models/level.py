@@ -10,7 +10,8 @@ gains from what the context says, with nothing privileged:
   15.5, 31, 62, 124 and 248 ms edges by four frequency bands, :class:`CellGrid`);
 - the echoes' cell levels (monostatic: each says how live the room around its pose is, and how
   fast it decays), nearest to the query's source and receiver and kernel-weighted around each,
-  with the distances that tell how far those measurements are;
+  with the distances that tell how far those measurements are, and weighted over the echoes
+  whose views saw the source or receiver free (echoes taken in its room);
 - the source-receiver geometry: distance and the direction of the source in the listener's
   frame (which ear faces it).
 
@@ -37,10 +38,12 @@ TIME_EDGES_MS = (0.0, 15.5, 31.0, 62.0, 124.0, 248.0)
 FREQ_EDGES_HZ = (0.0, 500.0, 1500.0, 4000.0)
 #: width (m) of the Gaussian kernel that averages the echoes around a source or receiver
 KERNEL_M = 1.5
+#: width (m) of the kernel over the echoes whose views saw the source or receiver
+ROOM_KERNEL_M = 3.0
 #: depth (m) a view's misses read as (the camera's range)
 SIGHT_MAX_DEPTH = 10.0
 _EPS = 1e-6
-LEVEL_FORMAT_VERSION = 1
+LEVEL_FORMAT_VERSION = 2  # 2: the features of the echoes whose views saw the query
 #: the committed corrector's file name under the weights folder
 LEVEL_WEIGHTS_NAME = "level-cpu.pt"
 
@@ -122,6 +125,15 @@ def level_features(grid: CellGrid, context: Context, queries: Queries,
         lam = wsum / (wsum + 0.5)
         kernel = lam * kernel + (1 - lam) * echo.mean(0)
         parts += [echo[near], kernel, d.min(axis=1, keepdims=True), np.log(wsum + _EPS)]
+    # the same, over the echoes whose view saw the point free (taken in its room, in sight)
+    seen = _seen_free(context, np.concatenate([src, rcv]))  # (2K, C)
+    for j, at in enumerate((src, rcv)):
+        d = np.linalg.norm(at[:, None] - pxy[None], axis=-1)
+        w = seen[j * k:(j + 1) * k] * np.exp(-0.5 * (d / ROOM_KERNEL_M) ** 2)
+        wsum = w.sum(axis=1, keepdims=True)
+        lam = wsum / (wsum + 0.5)
+        room = lam * (w @ echo) / (wsum + _EPS) + (1 - lam) * echo.mean(0)
+        parts += [room, np.log(wsum + _EPS)]
     parts += _sight_features(context, queries)
     delta = src - rcv
     dist = np.linalg.norm(delta, axis=1, keepdims=True)
@@ -132,10 +144,30 @@ def level_features(grid: CellGrid, context: Context, queries: Queries,
     return np.concatenate([np.asarray(p, np.float32) for p in parts], axis=1)
 
 
+def _seen_free(context: Context, points: np.ndarray, margin: float = 0.3,
+               fov_deg: float = 90.0) -> np.ndarray:
+    """(P, C) 1.0 where context view c saw point p (ear height) in front of the surface it hit:
+    the point is in the room the view looked into, in sight of its pose."""
+    from activerir.models.sight import horizon_scan
+
+    scan = horizon_scan(torch.as_tensor(context.depth, dtype=torch.float32),
+                        SIGHT_MAX_DEPTH).numpy()  # (C, W)
+    w = scan.shape[1]
+    half = np.tan(np.radians(fov_deg) / 2.0)
+    th = context.poses[:, 2]
+    d = np.asarray(points, np.float64)[:, None, :2] - context.poses[None, :, :2]  # (P, C, 2)
+    z = d[..., 0] * np.cos(th) + d[..., 1] * np.sin(th)  # along the optical axis
+    right = d[..., 0] * np.sin(th) - d[..., 1] * np.cos(th)
+    slope = right / np.maximum(z, 1e-6)
+    col = np.clip(np.floor((slope / half + 1.0) * (w / 2.0)), 0, w - 1).astype(np.int64)
+    surface = scan[np.arange(len(context))[None], col]  # (P, C)
+    seen = (z > 0.05) & (np.abs(slope) < half) & (z < surface - margin)
+    return seen.astype(np.float32)
+
+
 def _sight_features(context: Context, queries: Queries) -> list[np.ndarray]:
     """What the context's views saw of the source-receiver segment
-    (:func:`~activerir.models.sight.segment_sight`), and of the segments from the source and
-    from the receiver to the context pose nearest each (is that echo in the same room?)."""
+    (:func:`~activerir.models.sight.segment_sight`)."""
     from activerir.models.sight import horizon_scan, segment_sight
 
     scan = horizon_scan(torch.as_tensor(context.depth, dtype=torch.float32), SIGHT_MAX_DEPTH)
@@ -143,15 +175,7 @@ def _sight_features(context: Context, queries: Queries) -> list[np.ndarray]:
     mask = torch.ones(1, len(context), dtype=torch.bool)
     src = torch.as_tensor(queries.src[:, :2], dtype=torch.float32)
     rcv = torch.as_tensor(queries.rcv, dtype=torch.float32)
-    out = []
-    pxy = context.poses[:, :2]
-    for a, b in ((src, rcv), (src, None), (rcv[:, :2], None)):
-        if b is None:  # to the nearest context pose
-            near = np.linalg.norm(a.numpy()[:, None] - pxy[None], axis=-1).argmin(1)
-            b = torch.as_tensor(context.poses[near], dtype=torch.float32)
-        f = segment_sight(pose, scan[None], mask, a[None], b[None], points=8)[0]  # (K, 4)
-        out.append(f.numpy())
-    return out
+    return [segment_sight(pose, scan[None], mask, src[None], rcv[None], points=8)[0].numpy()]
 
 
 @dataclass(frozen=True)
