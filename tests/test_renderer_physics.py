@@ -45,7 +45,7 @@ def test_a_longer_decay_in_the_echoes_lengthens_the_predicted_tail(setup) -> Non
     a, b = model.predict(ctx, q), model.predict(live, q)
     tail_a = a[..., 16:].sum(axis=(1, 2, 3)) / a[..., 4:8].sum(axis=(1, 2, 3))
     tail_b = b[..., 16:].sum(axis=(1, 2, 3)) / b[..., 4:8].sum(axis=(1, 2, 3))
-    # the tail against the early field rises: a median of 1.71 with the committed weights (the
+    # the tail against the early field rises: a median of 1.77 with the committed weights (the
     # FS-RIR alone: 1.26, so the level corrector reads the echoes' decay)
     assert np.median(tail_b / tail_a) > 1.2
 
@@ -68,7 +68,7 @@ def test_a_query_behind_a_wall_loses_its_direct_path(setup) -> None:
     gaps = [early[seen & (abs(dist - c) < 0.5)].mean() - early[~seen & (abs(dist - c) < 0.5)].mean()
             for c in (2.0, 3.0, 4.0)
             if (seen & (abs(dist - c) < 0.5)).any() and (~seen & (abs(dist - c) < 0.5)).any()]
-    # the committed weights: 4.9, 4.0 and 3.1 (log energy) at 2, 3 and 4 m
+    # the committed weights: 5.0, 4.0 and 3.0 (log energy) at 2, 3 and 4 m
     assert gaps and min(gaps) > 1.0
 
 
