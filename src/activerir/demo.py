@@ -59,8 +59,8 @@ def _renderers(test: list, out: Path) -> dict[str, object]:
 
     specs = ["nearest", "mean"]
     weights = default_weights()
-    if weights is not None:
-        specs.insert(0, str(weights))
+    if weights is not None:  # the committed renderer, and its FS-RIR alone
+        specs[:0] = ["default", str(weights)]
     settings = EvalSettings(context_sizes=(1, 5, 20), contexts_per_scene=2)
     reports = []
     for spec in specs:
