@@ -94,8 +94,8 @@ class CellGrid:
         f_w = _interp_matrix(fc, self.f_edges[-1])  # (F, nf)
         t_w = _interp_matrix(tc[first_band:], self.t_edges[-1])  # (T, nt - first)
         t_w[: self.t_edges[first_band]] = 0.0
-        out = np.einsum("fa,...ab,tb->...ft", f_w, cells[..., first_band:], t_w)
-        return out.astype(np.float32)
+        out = f_w.astype(np.float32) @ np.asarray(cells[..., first_band:], np.float32)
+        return out @ t_w.T.astype(np.float32)  # (..., F, T)
 
 
 def _interp_matrix(centres: np.ndarray, n: int) -> np.ndarray:
