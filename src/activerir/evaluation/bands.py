@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 
-from activerir.acoustics.spectrogram import get_profile
 from activerir.data.acoustic_model import AcousticModel
 from activerir.data.contexts import (
     context_from_indices,
@@ -30,16 +29,15 @@ from activerir.data.contexts import (
 from activerir.data.scene_data import SceneData
 from activerir.scenes.scene import Scene
 
-TIME_EDGES_MS = (0.0, 15.5, 31.0, 62.0, 124.0, 248.0)
 EAR_HEIGHT = 1.5
 
 
-def frame_edges(profile: str, sample_rate: int = 16_000) -> tuple[int, ...]:
-    """Frame indices of the band edges (the last is the frame count)."""
-    p = get_profile(profile)
-    frame_ms = 1000.0 * p.hop / sample_rate
-    return tuple(sorted({min(p.n_frames, round(ms / frame_ms)) for ms in TIME_EDGES_MS}
-                        | {p.n_frames}))
+def frame_edges(profile: str) -> tuple[int, ...]:
+    """Frame indices of the band edges (the last is the frame count): the level corrector's
+    frame bands (:data:`activerir.models.level.TIME_EDGES_MS`)."""
+    from activerir.models.level import CellGrid
+
+    return CellGrid.for_profile(profile).t_edges
 
 
 def band_names(edges: tuple[int, ...]) -> list[str]:
