@@ -108,7 +108,7 @@ def band_report(scenes: list[SceneData], models: dict[str, AcousticModel],
         single_bands.append(band_shares(one, gt, edges))
         single_l1.append(single_bands[-1].sum(1))
         los = line_of_sight(d, scene_root)
-        sight.append(los if los is not None else np.ones(len(gt), bool) * np.nan)
+        sight.append(los if los is not None else np.full(len(gt), np.nan))
         mags, q = echo_mags(d), eval_queries(d)
         for size in sizes:
             for r in range(contexts_per_scene):

@@ -130,6 +130,7 @@ def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSetti
     for si, d in enumerate(scenes):
         q = eval_queries(d)
         echo_mag = echo_mags(d)
+        gt = eval_targets(d)
         for size in settings.context_sizes:
             vals: dict[str, list[float]] = per_size.setdefault(size, {})
             scene_l1 = []
@@ -139,7 +140,7 @@ def evaluate(factory: ModelFactory, scenes: list[SceneData], settings: EvalSetti
                 model = factory(d, ctx)
                 pred = model.predict(ctx, q)
                 errs = score(pred, d, settings.waveform_metrics)
-                bands.setdefault(size, []).append(band_shares(pred, eval_targets(d), edges))
+                bands.setdefault(size, []).append(band_shares(pred, gt, edges))
                 if sight[d.scene_id] is not None:
                     vals.setdefault("line_of_sight", []).extend(sight[d.scene_id].tolist())
                 for k, v in errs.items():

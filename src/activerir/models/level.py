@@ -126,7 +126,10 @@ def level_features(grid: CellGrid, context: Context, queries: Queries,
         kernel = lam * kernel + (1 - lam) * echo.mean(0)
         parts += [echo[near], kernel, d.min(axis=1, keepdims=True), np.log(wsum + _EPS)]
     # the same, over the echoes whose view saw the point free (taken in its room, in sight)
-    seen = _seen_free(context, np.concatenate([src, rcv]))  # (2K, C)
+    from activerir.models.sight import horizon_scan
+
+    scan = horizon_scan(torch.as_tensor(context.depth, dtype=torch.float32), SIGHT_MAX_DEPTH)
+    seen = _seen_free(context, scan.numpy(), np.concatenate([src, rcv]))  # (2K, C)
     for j, at in enumerate((src, rcv)):
         d = np.linalg.norm(at[:, None] - pxy[None], axis=-1)
         w = seen[j * k:(j + 1) * k] * np.exp(-0.5 * (d / ROOM_KERNEL_M) ** 2)
@@ -134,7 +137,7 @@ def level_features(grid: CellGrid, context: Context, queries: Queries,
         lam = wsum / (wsum + 0.5)
         room = lam * (w @ echo) / (wsum + _EPS) + (1 - lam) * echo.mean(0)
         parts += [room, np.log(wsum + _EPS)]
-    parts += _sight_features(context, queries)
+    parts += _sight_features(context, scan, queries)
     delta = src - rcv
     dist = np.linalg.norm(delta, axis=1, keepdims=True)
     # the source's direction in the listener's frame: cos (ahead), sin (to the left)
@@ -144,14 +147,11 @@ def level_features(grid: CellGrid, context: Context, queries: Queries,
     return np.concatenate([np.asarray(p, np.float32) for p in parts], axis=1)
 
 
-def _seen_free(context: Context, points: np.ndarray, margin: float = 0.3,
+def _seen_free(context: Context, scan: np.ndarray, points: np.ndarray, margin: float = 0.3,
                fov_deg: float = 90.0) -> np.ndarray:
-    """(P, C) 1.0 where context view c saw point p (ear height) in front of the surface it hit:
-    the point is in the room the view looked into, in sight of its pose."""
-    from activerir.models.sight import horizon_scan
-
-    scan = horizon_scan(torch.as_tensor(context.depth, dtype=torch.float32),
-                        SIGHT_MAX_DEPTH).numpy()  # (C, W)
+    """(P, C) 1.0 where context view c (its horizon depth ``scan``, (C, W)) saw point p (ear
+    height) in front of the surface it hit: the point is in the room the view looked into, in
+    sight of its pose."""
     w = scan.shape[1]
     half = np.tan(np.radians(fov_deg) / 2.0)
     th = context.poses[:, 2]
@@ -165,12 +165,12 @@ def _seen_free(context: Context, points: np.ndarray, margin: float = 0.3,
     return seen.astype(np.float32)
 
 
-def _sight_features(context: Context, queries: Queries) -> list[np.ndarray]:
-    """What the context's views saw of the source-receiver segment
-    (:func:`~activerir.models.sight.segment_sight`)."""
-    from activerir.models.sight import horizon_scan, segment_sight
+def _sight_features(context: Context, scan: torch.Tensor, queries: Queries
+                    ) -> list[np.ndarray]:
+    """What the context's views (horizon depth ``scan``, (C, W)) saw of the source-receiver
+    segment (:func:`~activerir.models.sight.segment_sight`)."""
+    from activerir.models.sight import segment_sight
 
-    scan = horizon_scan(torch.as_tensor(context.depth, dtype=torch.float32), SIGHT_MAX_DEPTH)
     pose = torch.as_tensor(context.poses, dtype=torch.float32)[None]
     mask = torch.ones(1, len(context), dtype=torch.bool)
     src = torch.as_tensor(queries.src[:, :2], dtype=torch.float32)
