@@ -136,3 +136,52 @@ def test_bad_corrector_files_are_refused(tmp_path, scene) -> None:
     torch.save({"kind": "something-else"}, other)
     with pytest.raises(ValueError, match="not a level-corrector"):
         LevelNet.load(other)
+
+
+def test_corrected_reward_by_view_id_equals_predict(tiny_root) -> None:
+    """The corrector's per-view reward path (its features' per-view parts kept per view id)
+    gives the errors of ``predict`` on a fresh Context, for contexts that grow, repeat a view
+    or start over, warmed or not; and the gains do change the errors."""
+    from activerir.env.config import EnvConfig
+    from activerir.env.core import EpisodeBatch
+    from activerir.env.environment import load_scenes
+    from activerir.env.rewards import query_errors
+    from activerir.env.tables import build_env_tables
+    from activerir.models.acoustic import FSRIRModel
+    from activerir.models.level import LevelViewErrors
+    from activerir.models.pretrained import default_weights
+
+    scenes = load_scenes("train", "tiny", tiny_root, None)
+    cfg = EnvConfig(time_budget=6, sample_budget=4)
+    tables = build_env_tables(scenes, cfg)
+    base = FSRIRModel.load(default_weights(), spec_profile=scenes[0].spec_profile)
+    grid = CellGrid.for_profile(scenes[0].spec_profile)
+    st = tables.scenes[0]
+    probe = EpisodeBatch(tables, cfg, 1, base)._context_of_global_views(np.arange(4))
+    q0 = Queries(st.query_src, st.query_rcv)
+    dim = level_features(grid, probe, q0, grid.levels(base.predict(probe, q0))).shape[1]
+    torch.manual_seed(0)
+    net = LevelNet(dim, grid, LevelConfig(hidden=32, first_band=1))
+    torch.nn.init.normal_(net.net[-1].weight, std=0.05)  # nonzero gains
+    model = LevelCorrectedModel(base, net.eval())
+    lazy, warm = (EpisodeBatch(tables, cfg, 1, model) for _ in range(2))
+    assert isinstance(lazy._view_errors, LevelViewErrors)
+    assert warm.warm_reward_views() == 4 * int(tables.node_offset[-1])
+    rng = np.random.default_rng(3)
+    for sc, st in enumerate(tables.scenes):
+        first = 4 * int(tables.node_offset[sc])
+        views = rng.choice(np.arange(first, 4 * int(tables.node_offset[sc + 1])), 6,
+                           replace=False)
+        queries = Queries(st.query_src, st.query_rcv)
+        for ctx in (views[:1], views[:3], views[:6], views[[2, 2, 5]], views[[4, 0]]):
+            context = lazy._context_of_global_views(ctx)
+            want = query_errors(model.predict(context, queries), st.query_mag)
+            for core in (lazy, warm):
+                got = core._view_errors.errors(ctx, sc, queries, st.query_mag)
+                assert got.shape == want.shape and got.dtype == np.float64
+                np.testing.assert_allclose(got, want, rtol=2e-5, atol=1e-9)
+            plain = query_errors(base.predict(context, queries), st.query_mag)
+            assert np.abs(want - plain).max() > 1e-3 * plain.mean()  # the gains act
+    with pytest.raises(ValueError, match="no per-view path"):
+        LevelCorrectedModel(MeanEchoModel(spec_profile=base.spec_profile), net).view_errors(
+            lambda v: probe)

@@ -325,24 +325,44 @@ class ViewErrors:
                 if self.model.model.config.context_sight:
                     self._sight_of(key, part, q_src, q_rcv)
 
+    def _memory(self, ids: list[int], key: Hashable, queries: Queries, target: np.ndarray
+                ) -> tuple[torch.Tensor, ...]:
+        """The transformer's run over the context of view ids ``ids``: memory, padding,
+        poses, the query set's tensors and the sight features (None without)."""
+        if not ids:
+            raise ValueError("empty context: an acoustic model needs at least one sample")
+        fsrir = self.model.model
+        self._add_views(ids)
+        q_src, q_rcv, gt = self._query_set(key, queries, target)
+        pose = torch.stack([self._pose[v] for v in ids])[None]  # (1, C, 3)
+        mask = torch.ones(1, len(ids), dtype=torch.bool)
+        feats = {m: torch.stack([self._feats[v][m] for v in ids]) for m in self._feats[ids[0]]}
+        memory, pad = fsrir.encode_context(None, None, pose, mask, features=feats)
+        sight = (self._sight_of(key, ids, q_src, q_rcv) if fsrir.config.context_sight
+                 else None)
+        return memory, pad, pose, q_src, q_rcv, gt, sight
+
+    def log_predict(self, views: np.ndarray, key: Hashable, queries: Queries,
+                    target: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """(K, 2, F, T) log magnitudes of the context of ``views`` on query set ``key``, and
+        the set's targets (K, 2, F, T) as a tensor (what a corrector over this renderer
+        needs: :class:`~activerir.models.level.LevelViewErrors`)."""
+        with torch.inference_mode():
+            memory, pad, pose, q_src, q_rcv, gt, sight = self._memory(
+                [int(v) for v in views], key, queries, target)
+            pred = self.model.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv,
+                                                   sight, pose)
+            return pred[0], gt
+
     def errors(self, views: np.ndarray, key: Hashable, queries: Queries, target: np.ndarray
                ) -> np.ndarray:
         """(K,) float64 STFT L1 per query of the context of ``views`` (in sample order) against
         ``target`` (K, 2, F, T) linear magnitudes; ``key`` names the query set (the same key
         must always mean the same queries and targets)."""
-        ids = [int(v) for v in views]
-        if not ids:
-            raise ValueError("empty context: an acoustic model needs at least one sample")
         fsrir = self.model.model
         with torch.inference_mode():
-            self._add_views(ids)
-            q_src, q_rcv, gt = self._query_set(key, queries, target)
-            pose = torch.stack([self._pose[v] for v in ids])[None]  # (1, C, 3)
-            mask = torch.ones(1, len(ids), dtype=torch.bool)
-            feats = {m: torch.stack([self._feats[v][m] for v in ids]) for m in self._feats[ids[0]]}
-            memory, pad = fsrir.encode_context(None, None, pose, mask, features=feats)
-            sight = (self._sight_of(key, ids, q_src, q_rcv) if fsrir.config.context_sight
-                     else None)
+            memory, pad, pose, q_src, q_rcv, gt, sight = self._memory(
+                [int(v) for v in views], key, queries, target)
             if isinstance(fsrir.spec_decoder, BasisDecoder):  # the error without the output
                 h = fsrir.query_tokens(memory, pad, pose[:, 0], q_src, q_rcv, sight, pose)
                 return fsrir.spec_decoder.exp_l1(h[0], gt).numpy()

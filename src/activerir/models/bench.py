@@ -12,6 +12,8 @@
   context whose views' per-view work is kept (as in training, once every view was seen);
 - ``level_predict_ms_60q_ctx20``: the same call through the level corrector over it
   (:mod:`activerir.models.level`, the committed renderer's structure), and its overhead;
+  ``level_reward_errors_ms_60q_ctx20``: the reward's per-view call through it
+  (:class:`~activerir.models.level.LevelViewErrors`);
 - ``matmul512_ms`` and ``predict_ratio_vs_matmul512``: a 512 x 512 matmul measured in the same
   run, so a loaded machine shows in both; ``mean_echo_predict_ms``: the mean-echo baseline;
 - ``train_samples_per_s``: training datapoints (20 context samples, 60 queries each) per second
@@ -126,6 +128,11 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
         level = LevelCorrectedModel(adapter, LevelNet(dim.shape[1], grid, LevelConfig()))
         cold_level = _timed(lambda: level.predict(ctx, queries), reps,
                             setup=adapter.clear_cache)
+        # and the reward's per-view path through it (LevelViewErrors)
+        level_views = level.view_errors(lambda ids: Context(
+            ctx.poses[ids], ctx.echo_mag[ids], ctx.rgb[ids], ctx.depth[ids]))
+        level_views.warm(ids, 0, queries, target)
+        level_reward = _timed(lambda: level_views.errors(ids, 0, queries, target), reps)
         a, b = torch.randn(512, 512), torch.randn(512, 512)
         matmul = _timed(lambda: a @ b, reps)  # a fixed reference: shows the machine's speed
 
@@ -173,6 +180,7 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
             "reward_errors_ms_60q_ctx20": round(reward["median"], 2),
             "level_predict_ms_60q_ctx20": round(cold_level["median"], 2),
             "level_overhead_ms": round(cold_level["median"] - cold["median"], 2),
+            "level_reward_errors_ms_60q_ctx20": round(level_reward["median"], 2),
             "mean_echo_predict_ms": round(base["median"], 3),
             "matmul512_ms": round(matmul["median"], 3),
             "predict_ratio_vs_matmul512": round(cold["median"] / max(matmul["median"], 1e-6), 1),

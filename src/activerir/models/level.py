@@ -22,6 +22,7 @@ gains (piecewise constant over the cells), implementing the same ``AcousticModel
 
 from __future__ import annotations
 
+from collections.abc import Callable, Hashable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -110,72 +111,93 @@ def level_features(grid: CellGrid, context: Context, queries: Queries,
 
     ``base_levels``: (K, 2, nf, nt) cell levels of the base model's prediction.
     """
+    from activerir.models.sight import horizon_scan
+
+    echo = echo_cells(grid, context.echo_mag)
+    scan = horizon_scan(torch.as_tensor(context.depth, dtype=torch.float32), SIGHT_MAX_DEPTH)
+    points = np.concatenate([queries.src[:, :2], queries.rcv[:, :2]])
+    seen = _seen_free(context.poses, scan.numpy(), points)  # (2K, C)
+    sight = _sight_features(context.poses, scan, queries)
+    return assemble_features(echo, context.poses, seen, sight, queries, base_levels)
+
+
+def echo_cells(grid: CellGrid, echo_mag: np.ndarray) -> np.ndarray:
+    """(C, nf * nt) the echoes' cell levels, the two ears averaged (a per-sample quantity)."""
+    return grid.levels(echo_mag).mean(axis=1).reshape(len(echo_mag), -1)
+
+
+def assemble_features(echo: np.ndarray, poses: np.ndarray, seen: np.ndarray,
+                      sight: np.ndarray, queries: Queries, base_levels: np.ndarray
+                      ) -> np.ndarray:
+    """:func:`level_features` from its per-sample parts: the echoes' cell levels ``echo``
+    (C, cells, :func:`echo_cells`), the poses (C, 3), which views saw each source and then
+    each receiver free ``seen`` (2K, C, :func:`_seen_free`) and the segment sight (K, 4)."""
     k = len(queries)
-    echo = grid.levels(context.echo_mag).mean(axis=1).reshape(len(context), -1)  # (C, cells)
-    pxy = context.poses[:, :2]
+    pxy = np.asarray(poses)[:, :2]
     src, rcv = queries.src[:, :2], queries.rcv[:, :2]
-    parts = [base_levels.reshape(k, -1), np.broadcast_to(echo.mean(0), (k, echo.shape[1]))]
-    for at in (src, rcv):
-        d = np.linalg.norm(at[:, None] - pxy[None], axis=-1)  # (K, C)
+    mean = echo.mean(0)
+    parts = [base_levels.reshape(k, -1), np.broadcast_to(mean, (k, echo.shape[1]))]
+    dists = [np.linalg.norm(at[:, None] - pxy[None], axis=-1) for at in (src, rcv)]  # (K, C)
+    for d in dists:
         near = d.argmin(axis=1)
         w = np.exp(-0.5 * (d / KERNEL_M) ** 2)
         wsum = w.sum(axis=1, keepdims=True)
         kernel = (w @ echo) / (wsum + _EPS)
         # where no echo is near, fall back to the context mean
         lam = wsum / (wsum + 0.5)
-        kernel = lam * kernel + (1 - lam) * echo.mean(0)
+        kernel = lam * kernel + (1 - lam) * mean
         parts += [echo[near], kernel, d.min(axis=1, keepdims=True), np.log(wsum + _EPS)]
     # the same, over the echoes whose view saw the point free (taken in its room, in sight)
-    from activerir.models.sight import horizon_scan
-
-    scan = horizon_scan(torch.as_tensor(context.depth, dtype=torch.float32), SIGHT_MAX_DEPTH)
-    seen = _seen_free(context, scan.numpy(), np.concatenate([src, rcv]))  # (2K, C)
-    for j, at in enumerate((src, rcv)):
-        d = np.linalg.norm(at[:, None] - pxy[None], axis=-1)
+    for j, d in enumerate(dists):
         w = seen[j * k:(j + 1) * k] * np.exp(-0.5 * (d / ROOM_KERNEL_M) ** 2)
         wsum = w.sum(axis=1, keepdims=True)
         lam = wsum / (wsum + 0.5)
-        room = lam * (w @ echo) / (wsum + _EPS) + (1 - lam) * echo.mean(0)
+        room = lam * (w @ echo) / (wsum + _EPS) + (1 - lam) * mean
         parts += [room, np.log(wsum + _EPS)]
-    parts += _sight_features(context, scan, queries)
+    parts.append(sight)
     delta = src - rcv
     dist = np.linalg.norm(delta, axis=1, keepdims=True)
     # the source's direction in the listener's frame: cos (ahead), sin (to the left)
     ang = np.arctan2(src[:, 1:2] - rcv[:, 1:2], src[:, 0:1] - rcv[:, 0:1]) - queries.rcv[:, 2:3]
     parts += [dist, np.log(dist + 0.25), 1.0 / (dist + 0.25), np.cos(ang), np.sin(ang),
-              np.full((k, 1), np.log(len(context)))]
+              np.full((k, 1), np.log(len(echo)))]
     return np.concatenate([np.asarray(p, np.float32) for p in parts], axis=1)
 
 
-def _seen_free(context: Context, scan: np.ndarray, points: np.ndarray, margin: float = 0.3,
+def _seen_free(poses: np.ndarray, scan: np.ndarray, points: np.ndarray, margin: float = 0.3,
                fov_deg: float = 90.0) -> np.ndarray:
-    """(P, C) 1.0 where context view c (its horizon depth ``scan``, (C, W)) saw point p (ear
-    height) in front of the surface it hit: the point is in the room the view looked into, in
-    sight of its pose."""
+    """(P, C) 1.0 where view c (pose (C, 3), its horizon depth ``scan``, (C, W)) saw point p
+    (ear height) in front of the surface it hit: the point is in the room the view looked
+    into, in sight of its pose. Each column depends on its view alone."""
     w = scan.shape[1]
     half = np.tan(np.radians(fov_deg) / 2.0)
-    th = context.poses[:, 2]
-    d = np.asarray(points, np.float64)[:, None, :2] - context.poses[None, :, :2]  # (P, C, 2)
+    poses = np.asarray(poses)
+    th = poses[:, 2]
+    d = np.asarray(points, np.float64)[:, None, :2] - poses[None, :, :2]  # (P, C, 2)
     z = d[..., 0] * np.cos(th) + d[..., 1] * np.sin(th)  # along the optical axis
     right = d[..., 0] * np.sin(th) - d[..., 1] * np.cos(th)
     slope = right / np.maximum(z, 1e-6)
     col = np.clip(np.floor((slope / half + 1.0) * (w / 2.0)), 0, w - 1).astype(np.int64)
-    surface = scan[np.arange(len(context))[None], col]  # (P, C)
+    surface = scan[np.arange(len(poses))[None], col]  # (P, C)
     seen = (z > 0.05) & (np.abs(slope) < half) & (z < surface - margin)
     return seen.astype(np.float32)
 
 
-def _sight_features(context: Context, scan: torch.Tensor, queries: Queries
-                    ) -> list[np.ndarray]:
-    """What the context's views (horizon depth ``scan``, (C, W)) saw of the source-receiver
-    segment (:func:`~activerir.models.sight.segment_sight`)."""
+#: points sampled along each source-receiver segment for its sight features
+SIGHT_POINTS = 8
+
+
+def _sight_features(poses: np.ndarray, scan: torch.Tensor, queries: Queries) -> np.ndarray:
+    """(K, 4) what the views (poses (C, 3), horizon depth ``scan``, (C, W)) saw of the
+    source-receiver segment (:func:`~activerir.models.sight.segment_sight`)."""
     from activerir.models.sight import segment_sight
 
-    pose = torch.as_tensor(context.poses, dtype=torch.float32)[None]
-    mask = torch.ones(1, len(context), dtype=torch.bool)
+    pose = torch.as_tensor(np.asarray(poses), dtype=torch.float32)[None]
+    mask = torch.ones(1, len(pose[0]), dtype=torch.bool)
     src = torch.as_tensor(queries.src[:, :2], dtype=torch.float32)
     rcv = torch.as_tensor(queries.rcv, dtype=torch.float32)
-    return [segment_sight(pose, scan[None], mask, src[None], rcv[None], points=8)[0].numpy()]
+    return segment_sight(pose, scan[None], mask, src[None], rcv[None],
+                         points=SIGHT_POINTS)[0].numpy()
 
 
 @dataclass(frozen=True)
@@ -327,9 +349,112 @@ class LevelCorrectedModel:
         gain = self.grid.interpolate(g, self.net.config.first_band)
         return (base * np.exp(gain)).astype(np.float32)
 
+    def view_errors(self, make_context: Callable[[np.ndarray], Context]) -> LevelViewErrors:
+        """A :class:`LevelViewErrors` over the views ``make_context`` builds (the RL reward's
+        per-step path); ValueError if the base model has no view path of its own."""
+        return LevelViewErrors(self, make_context)
+
     def __getattr__(self, name: str):  # bounds, check_compatible, ... of the base model
         if name in ("base", "net", "grid", "spec_profile"):
             raise AttributeError(name)
-        if name in ("view_errors", "errors_many"):  # would bypass the gains
+        if name == "errors_many":  # would bypass the gains
             raise AttributeError(name)
         return getattr(self.base, name)
+
+
+class LevelViewErrors:
+    """Reward errors of a :class:`LevelCorrectedModel` for contexts named by view ids.
+
+    As :class:`~activerir.models.acoustic.ViewErrors` for an FS-RIR: the per-view parts of the
+    corrector's features (each echo's cell levels, its pose and horizon scan) and the per-view,
+    per-query-set parts (whether the view saw each source and receiver free, what it saw of
+    each source-receiver segment) are computed once and kept; a call assembles the features of
+    the context's views, runs the MLP and scores the corrected base prediction. The errors
+    equal :func:`~activerir.env.rewards.query_errors` of :meth:`LevelCorrectedModel.predict`
+    up to float rounding.
+    """
+
+    def __init__(self, model: LevelCorrectedModel,
+                 make_context: Callable[[np.ndarray], Context]) -> None:
+        if not hasattr(type(model.base), "view_errors"):
+            raise ValueError(f"the corrector's base model ({type(model.base).__name__}) has no "
+                             "per-view path; call predict instead")
+        self.model, self.make_context = model, make_context
+        self.base = model.base.view_errors(make_context)
+        self._echo: dict[int, np.ndarray] = {}  # (cells,)
+        self._pose: dict[int, np.ndarray] = {}  # (3,)
+        self._scan: dict[int, torch.Tensor] = {}  # (W,)
+        self._seen: dict[tuple[Hashable, int], np.ndarray] = {}  # (2K,)
+        self._parts: dict[tuple[Hashable, int], tuple[torch.Tensor, ...]] = {}
+        grid, first = model.grid, model.net.config.first_band
+        # the gains' interpolation (CellGrid.interpolate) as one (cells, F, T) basis
+        eye = np.eye(grid.shape[0] * grid.shape[1], dtype=np.float32).reshape(-1, *grid.shape)
+        self._basis = torch.as_tensor(grid.interpolate(eye, first))  # (cells, F, T)
+
+    def _add_views(self, ids: list[int]) -> None:
+        from activerir.models.sight import horizon_scan
+
+        views = [v for v in dict.fromkeys(ids) if v not in self._echo]
+        if not views:
+            return
+        context = self.make_context(np.asarray(views, np.int64))
+        echo = echo_cells(self.model.grid, context.echo_mag)
+        scan = horizon_scan(torch.as_tensor(context.depth, dtype=torch.float32),
+                            SIGHT_MAX_DEPTH)
+        for j, v in enumerate(views):
+            self._echo[v], self._pose[v], self._scan[v] = echo[j], context.poses[j], scan[j]
+
+    def _query_parts(self, key: Hashable, queries: Queries, views: list[int]) -> None:
+        """The per-view parts of query set ``key`` for the views not done yet."""
+        from activerir.models.sight import sight_parts
+
+        new = [v for v in dict.fromkeys(views) if (key, v) not in self._seen]
+        if not new:
+            return
+        pose = np.stack([self._pose[v] for v in new])
+        scan = torch.stack([self._scan[v] for v in new])
+        points = np.concatenate([queries.src[:, :2], queries.rcv[:, :2]])
+        seen = _seen_free(pose, scan.numpy(), points)  # (2K, V)
+        tp = torch.as_tensor(pose, dtype=torch.float32)[None]
+        src = torch.as_tensor(queries.src[:, :2], dtype=torch.float32)[None]
+        rcv = torch.as_tensor(queries.rcv, dtype=torch.float32)[None]
+        vis, free, cross = sight_parts(tp, scan[None], torch.ones(1, len(new), dtype=torch.bool),
+                                       src, rcv, points=SIGHT_POINTS, max_depth=SIGHT_MAX_DEPTH)
+        for j, v in enumerate(new):
+            self._seen[(key, v)] = seen[:, j]
+            self._parts[(key, v)] = (vis[0, ..., j], free[0, ..., j], cross[0, :, j])
+
+    def warm(self, views: np.ndarray, key: Hashable, queries: Queries, target: np.ndarray,
+             chunk: int = 256) -> None:
+        """Do the per-view work of ``views`` for query set ``key`` now, ``chunk`` at a time."""
+        self.base.warm(views, key, queries, target, chunk)
+        ids = [int(v) for v in dict.fromkeys(np.asarray(views).tolist())]
+        for s in range(0, len(ids), chunk):
+            self._add_views(ids[s: s + chunk])
+            self._query_parts(key, queries, ids[s: s + chunk])
+
+    def errors(self, views: np.ndarray, key: Hashable, queries: Queries, target: np.ndarray
+               ) -> np.ndarray:
+        """(K,) float64 STFT L1 per query of the corrected prediction (as
+        :meth:`~activerir.models.acoustic.ViewErrors.errors`)."""
+        from activerir.models.sight import combine_sight
+
+        ids = [int(v) for v in views]
+        log_pred, gt = self.base.log_predict(np.asarray(ids), key, queries, target)
+        self._add_views(ids)
+        self._query_parts(key, queries, ids)
+        grid = self.model.grid
+        base = log_pred.exp().numpy()  # (K, 2, F, T)
+        parts = [self._parts[(key, v)] for v in ids]
+        with torch.inference_mode():
+            sight = combine_sight(*(torch.stack([p[i] for p in parts], dim=-1)[None]
+                                    for i in range(3)))[0].numpy()
+        x = assemble_features(np.stack([self._echo[v] for v in ids]),
+                              np.stack([self._pose[v] for v in ids]),
+                              np.stack([self._seen[(key, v)] for v in ids], axis=1),
+                              sight, queries, grid.levels(base))
+        with torch.inference_mode():
+            g = self.model.net(torch.from_numpy(x)).flatten(2)  # (K, 2, cells)
+            gain = torch.einsum("kec,cft->keft", g, self._basis)
+            pred = torch.from_numpy(base) * gain.exp()
+            return (pred - gt).abs_().flatten(1).mean(-1, dtype=torch.float64).numpy()
