@@ -133,6 +133,67 @@ def test_resume_continues_to_the_uninterrupted_runs_parameters(tiny_root, tmp_pa
     assert more["update"] == 4 and more["totals"]["runs"] == 2
 
 
+def test_guided_run_resumed_in_another_process_equals_an_uninterrupted_one(tiny_root, tmp_path
+                                                                          ) -> None:
+    """The guided design (a frontier planner's hint in the observations): 3 updates in one run
+    against 1 here and 2 more in a new process, resumed from a copy of the state elsewhere
+    (what is committed when work stops): the same parameters, so the planner's maps, its
+    generator and the last hint travel with the checkpoint. The learning curves go on across
+    the stop, against the total environment steps, and are written as JSON and PNG."""
+    import json
+    import subprocess
+    import sys
+
+    from activerir.training.curves import CURVE_JSON, CURVE_PNG, load_curves
+
+    kw = dict(preset="tiny-guided", val_every=1, val_episodes=2, num_val_scenes=1)
+    full = tmp_path / "full"
+    train_policy(_args(tiny_root, full, updates=3, **kw))
+    split = tmp_path / "split"
+    train_policy(_args(tiny_root, split, updates=1, **kw))
+    committed = tmp_path / "committed" / "state.pt"
+    committed.parent.mkdir()
+    committed.write_bytes((split / "last.pt").read_bytes())
+    (split / "last.pt").unlink()  # nothing of the first run's folder but its curves is used
+    args = _args(tiny_root, split, updates=3, resume_from=str(committed), **kw)
+    cmd = [sys.executable, "-m", "activerir.cli", "train-policy"]
+    for name, value in vars(args).items():
+        flag = "--" + name.replace("_", "-")
+        if isinstance(value, bool):
+            cmd.append(flag if value else "--no-" + name.replace("_", "-"))
+        elif value is not None and value != "":
+            cmd += [flag, str(value)]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    assert result["update"] == 3 and result["totals"]["runs"] == 2
+    a, b = _params(full / "last.pt"), _params(split / "last.pt")
+    assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a), \
+        max(float((a[k] - b[k]).abs().max()) for k in a)
+    one, two = load_curves(full / CURVE_JSON), load_curves(split / CURVE_JSON)
+    assert [r["steps"] for r in one["val"]] == [r["steps"] for r in two["val"]] == [8, 16, 24]
+    np.testing.assert_allclose([r["val_final_error"] for r in one["val"]],
+                               [r["val_final_error"] for r in two["val"]], rtol=1e-6)
+    assert (split / CURVE_PNG).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_learning_curve_files_refuse_what_is_not_one(tmp_path) -> None:
+    from activerir.training.curves import curve_record, load_curves, plot_curves
+
+    with pytest.raises(ValueError, match="without its environment steps"):
+        curve_record([{"val_final_error": 1.0}], [], {})
+    bad = tmp_path / "curve.json"
+    bad.write_text('{"format_version": 0}')
+    with pytest.raises(ValueError, match="format 0"):
+        load_curves(bad)
+    bad.write_text("not json")
+    with pytest.raises(ValueError, match="not a readable"):
+        load_curves(bad)
+    rec = curve_record([{"steps": 10, "val_final_error": 5e-3, "val_return": 1.0}],
+                       [{"steps": 5, "return": 0.5}], {})
+    assert plot_curves({"a": rec, "b": rec}, tmp_path / "two.png").stat().st_size > 1000
+
+
 def test_resume_refuses_another_preset_reward_or_observation_space(tiny_root, tmp_path
                                                                     ) -> None:
     run = tmp_path / "run"

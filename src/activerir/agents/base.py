@@ -70,6 +70,19 @@ class Agent:
         actions = 2 * motion + sample
         return int(actions[0]) if not batched else actions
 
+    def state_dict(self) -> dict[str, Any]:
+        """The agent's state between actions (plain arrays, dicts and ints): its generator
+        and per-episode bookkeeping, so that :meth:`load_state_dict` continues it exactly."""
+        return {"rng": self.rng.bit_generator.state, "t": self._t.copy(),
+                "last_pose": self._last_pose.copy(), "last_motion": self._last_motion.copy()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict`."""
+        self.rng.bit_generator.state = state["rng"]
+        self._t = np.asarray(state["t"], np.int64).copy()
+        self._last_pose = np.asarray(state["last_pose"], np.float32).copy()
+        self._last_motion = np.asarray(state["last_motion"], np.int64).copy()
+
     def start_batch(self, num_envs: int) -> None:
         """Allocate per-episode state for ``num_envs`` episodes (called on the first act)."""
 

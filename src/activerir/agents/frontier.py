@@ -21,6 +21,7 @@ falls back to a forward-biased random walk.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
@@ -76,6 +77,31 @@ class FrontierAgent(Agent):
         # crop pixel -> (d_col, d_row) in the start frame, per relative heading
         self._dx, self._dy = crop_deltas(map_size)
         self._maps: list[_EpisodeMap] = []
+
+    def state_dict(self) -> dict[str, Any]:
+        """The base agent's state and every episode's map (grids, visited and blocked nodes
+        as integer arrays)."""
+        maps = [{"known": m.known.copy(), "occupied": m.occupied.copy(),
+                 "blocked_cells": m.blocked_cells.copy(),
+                 "visited": np.array(sorted(m.visited), np.int64).reshape(-1, 2),
+                 "blocked": np.array(sorted(m.blocked), np.int64).reshape(-1, 3)}
+                for m in self._maps]
+        return {**super().state_dict(), "maps": maps}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        g = self.grid
+        maps = []
+        for m in state["maps"]:
+            if np.shape(m["known"]) != (g, g):
+                raise ValueError(f"a frontier map of shape {np.shape(m['known'])}; this agent "
+                                 f"plans on ({g}, {g}) cells (another map_cell or lattice?)")
+            maps.append(_EpisodeMap(
+                np.asarray(m["known"], bool).copy(), np.asarray(m["occupied"], bool).copy(),
+                np.asarray(m["blocked_cells"], bool).copy(),
+                {(int(c), int(r)) for c, r in np.asarray(m["visited"]).reshape(-1, 2)},
+                {(int(c), int(r), int(k)) for c, r, k in np.asarray(m["blocked"]).reshape(-1, 3)}))
+        self._maps = maps
 
     def start_batch(self, num_envs: int) -> None:
         self._maps = [self._new_map() for _ in range(num_envs)]

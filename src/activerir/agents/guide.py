@@ -64,12 +64,13 @@ def hash_seed(*parts: Any) -> int:
 
 class GuidedVectorEnv:
     """A vector env whose observations also carry :data:`HINT_KEY` (a :class:`FrontierGuide`'s
-    hint); everything else is the wrapped env's (its ``get_state`` / ``set_state`` leave the
-    guide's maps out, so a resumed run starts new episodes)."""
+    hint); everything else is the wrapped env's. ``get_state`` / ``set_state`` hold the
+    guide's planner state beside the wrapped env's, so a resumed run continues its episodes."""
 
     def __init__(self, env: Any, seed: int | None = None) -> None:
         self.env, self.seed = env, seed
         self.guide = FrontierGuide.for_env(env.config, seed)
+        self._hint = np.zeros((env.num_envs, len(MOTIONS)), np.float32)
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.env, name)
@@ -81,12 +82,28 @@ class GuidedVectorEnv:
         if kwargs.get("seed") is not None:
             self.guide = FrontierGuide.for_env(self.env.config, hash_seed(self.seed,
                                                                           kwargs["seed"]))
-        return {**obs, HINT_KEY: self.guide.hints(obs, None)}, infos
+        self._hint = self.guide.hints(obs, None)
+        return {**obs, HINT_KEY: self._hint}, infos
+
+    def get_state(self) -> dict[str, Any]:
+        """The wrapped env's state, the guide's planner state and the last hint."""
+        return {"env": self.env.get_state(), "guide": self.guide.planner.state_dict(),
+                "hint": self._hint.copy()}
+
+    def set_state(self, state: dict[str, Any]) -> dict[str, np.ndarray]:
+        """Restore :meth:`get_state`; returns the current observation (with its hint)."""
+        if "guide" not in state:
+            raise ValueError("this state has no guide in it (saved by an unguided env)")
+        obs = self.env.set_state(state["env"])
+        self.guide.planner.load_state_dict(state["guide"])
+        self._hint = np.asarray(state["hint"], np.float32).copy()
+        return {**obs, HINT_KEY: self._hint}
 
     def step(self, actions: np.ndarray) -> tuple[Any, ...]:
         self.guide.taken(actions)
         obs, rew, term, trunc, infos = self.env.step(actions)
-        return {**obs, HINT_KEY: self.guide.hints(obs, infos)}, rew, term, trunc, infos
+        self._hint = self.guide.hints(obs, infos)
+        return {**obs, HINT_KEY: self._hint}, rew, term, trunc, infos
 
 
 __all__ = ["HINT_KEY", "FrontierGuide", "GuidedVectorEnv"]

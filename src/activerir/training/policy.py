@@ -26,7 +26,10 @@ process, its RNG states and its environments' episodes, which continue where the
 a resumed run reaches the parameters of an uninterrupted one (:mod:`activerir.training.
 resume`). A checkpoint of another policy preset, reward, teacher or observation space is
 refused, naming both. ``totals`` in the checkpoint and in ``train_result.json`` add up the
-steps, wall time and runs of every run that continued it.
+steps, wall time and runs of every run that continued it. The learning curves (validation
+final STFT L1 and return, training return, against those steps) are written as
+``learning_curve.json`` and ``.png`` at every validation and at the end
+(:mod:`activerir.training.curves`).
 
 Beyond the paper: ``--imitate TEACHER`` trains the policy by behaviour cloning of a teacher
 instead of PPO (:mod:`activerir.training.imitation`), and ``--init-from CKPT`` starts PPO from
@@ -58,6 +61,7 @@ from activerir.env.core import episode_starts
 from activerir.models.acoustic import acoustic_model_from_spec
 from activerir.models.checkpoint import rng_state, set_rng_state
 from activerir.models.policy import ActiveRIRPolicy, PolicyConfig, load_policy, save_policy
+from activerir.training.curves import write_curves
 from activerir.training.distributed import DistInfo, all_gather, cleanup, init_distributed
 from activerir.training.ppo import (
     PPOConfig,
@@ -298,6 +302,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
 
     update, best_val = 0, math.inf
     history: list[dict[str, float]] = []
+    train_curve: list[dict[str, float]] = []  # per update with finished training episodes
     imitation_log: list[dict[str, float]] = []
     totals: dict[str, Any] = {"steps": 0, "wall_s": 0.0, "runs": 0}
     rank_state: dict[str, Any] | None = None
@@ -316,6 +321,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
         opt.load_state_dict(raw["optimizer"])
         update, best_val = int(extra["update"]), float(extra["best_val"])
         history = list(extra.get("history", []))
+        train_curve = list(extra.get("train_curve", []))
         totals = dict(extra.get("totals", totals))
         ranks = extra.get("ranks", [])
         if len(ranks) != info.world_size:
@@ -346,8 +352,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
         obs = env.set_state(rank_state["env"])
         state = torch.as_tensor(rank_state["gru"]).clone()
         pending = np.asarray(rank_state["pending"], bool).copy()
-        if teacher is not None or policy_cfg.guided:  # a teacher's or guide's maps are not
-            # saved: new episodes
+        if teacher is not None:  # a teacher's maps are not saved: new episodes
             obs, infos = env.reset(seed=(a.seed * 1000 + info.rank) * a.num_envs + update)
             state = policy.initial_state(a.num_envs)
             pending = np.zeros(a.num_envs, bool)
@@ -372,20 +377,29 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                      "env": env.get_state(), "gru": state.numpy(), "pending": pending})
         ranks = all_gather(mine, info)
         return {"update": update, "best_val": best_val, "history": history,
-                "args": asdict(a), "env": asdict(cfg_env), "run": run_sig, "ranks": ranks,
-                "totals": run_totals()}
+                "train_curve": train_curve, "args": asdict(a), "env": asdict(cfg_env),
+                "run": run_sig, "ranks": ranks, "totals": run_totals()}
+
+    curve_meta = {"label": f"{a.preset} {a.reward}", "preset": a.preset, "reward": a.reward,
+                  "val_split": a.val_split, "val_episodes": a.val_episodes}
+
+    def save_curves() -> None:
+        if info.is_main:
+            write_curves(out, history, train_curve, curve_meta)
 
     def validate() -> float:
         assert val_env is not None
         eps = run_policy_episodes(policy.eval(), val_env, model, seed=10_000)
         policy.train()
         v = float(np.mean([e["final_error"] for e in eps]))
-        row = {"update": update, "val_final_error": v,
+        row = {"update": update, "steps": run_totals()["steps"], "val_final_error": v,
                "val_return": float(np.mean([e["return"] for e in eps])),
                "val_samples": float(np.mean([e["samples"] for e in eps])),
                "val_explored_area": float(np.mean([e["explored_area"] for e in eps]))}
         history.append(row)
-        run.log({f"eval/{k[4:]}": val for k, val in row.items() if k != "update"}, update)
+        run.log({f"eval/{k[4:]}": val for k, val in row.items()
+                 if k not in ("update", "steps")}, update)
+        save_curves()
         return v
 
     def on_step(rew: np.ndarray, valid: np.ndarray, trunc: np.ndarray,
@@ -422,6 +436,9 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                          "perf/rollout_s": rollout_s}, update)
                 if "episode/return" in ep:
                     run.bar.set_postfix_str(f"return {ep['episode/return']:.1f}")
+                    train_curve.append({"update": update, "steps": run_totals()["steps"],
+                                        "return": ep["episode/return"],
+                                        "samples": ep["episode/samples"]})
             if teacher is not None:
                 imitation_log.append({"update": update, **losses})
             if info.is_main and val_env is not None and (
@@ -446,6 +463,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
         ex = extra_state()
         if info.is_main:
             save_policy(last, policy, ex, opt)
+            save_curves()
         run.close()
         cleanup(info)
     result = {"update": update, "best_val_final_error": best_val, "history": history,
