@@ -175,6 +175,12 @@ def test_guided_run_resumed_in_another_process_equals_an_uninterrupted_one(tiny_
     np.testing.assert_allclose([r["val_final_error"] for r in one["val"]],
                                [r["val_final_error"] for r in two["val"]], rtol=1e-6)
     assert (split / CURVE_PNG).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    card = (split / "RUN.md").read_text()  # every run's command, and the compute added up
+    import re
+
+    runs = re.findall(r"^\d+\. `activerir train-policy.*`$", card, re.M)
+    assert len(runs) == 2 and "--resume-from" in runs[1] and "--resume-from" not in runs[0]
+    assert "24 environment steps" in card and "over 2 run(s)" in card
 
 
 def test_learning_curve_files_refuse_what_is_not_one(tmp_path) -> None:

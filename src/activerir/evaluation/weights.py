@@ -156,6 +156,8 @@ def publish_policy(a: PublishPolicyArgs) -> dict[str, object]:
     save_policy(out, policy, extra | refs, state_dict=state)
     size = _checked_size(out, ckpt)
     args = raw["extra"].get("args", run_cfg.get("args", {}))
+    from activerir.training.policy import train_command
+
     command = train_command(args)
     scores = {name: {k: r[k] for k in ("final_error_mean", "final_error_sem", "samples_mean",
                                        "explored_area_mean")}
@@ -202,19 +204,6 @@ def _finite_or_none(value: float | None) -> float | None:
     """A run's best validation error for the card; None where none was measured (a run with
     ``--val-episodes 0`` keeps infinity, which strict JSON cannot hold)."""
     return float(value) if value is not None and math.isfinite(value) else None
-
-
-def train_command(args: dict[str, Any]) -> str:
-    """The train-policy command line of a run's saved args: the flags that differ from the
-    defaults (args this version does not know are left out)."""
-    from dataclasses import fields
-
-    from activerir.io import changed_flags
-    from activerir.training.policy import TrainPolicyArgs
-
-    known = {f.name for f in fields(TrainPolicyArgs)}
-    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in args.items() if k in known}
-    return "activerir train-policy" + changed_flags(TrainPolicyArgs(**kw))
 
 
 def _warm_chain(totals: dict[str, Any]) -> list[dict[str, Any]]:

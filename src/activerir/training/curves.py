@@ -105,5 +105,46 @@ def plot_curves(records: dict[str, dict[str, Any]], path: str | Path) -> Path:
     return save_figure_atomic(fig, path)
 
 
-__all__ = ["CURVE_FORMAT_VERSION", "CURVE_JSON", "CURVE_PNG", "curve_record", "load_curves",
-           "plot_curves", "write_curves"]
+RUN_CARD = "RUN.md"
+
+
+def run_card(result: dict[str, Any], args: dict[str, Any], commands: list[str]) -> str:
+    """A run folder's card (Markdown): what trained it (every run's command line, in order),
+    its compute added up over every run that continued it (and the warm starts it stands on),
+    and its validation curve's best point."""
+    tot = result["totals"]
+    lines = [f"# Policy run `{Path(args['out']).name}`: preset {args['preset']}, reward "
+             f"{args['reward']}", "",
+             "Resumable: `activerir train-policy ... --resume-from last.pt` with the command "
+             "below continues it exactly (the same data, renderer and number of processes).", "",
+             "## Commands, one per run", ""]
+    lines += [f"{i + 1}. `{c}`" for i, c in enumerate(commands)]
+    lines += ["", "## Compute", "",
+              f"- this run folder: {int(tot['steps']):,} environment steps, "
+              f"{float(tot['wall_s']) / 3600:.2f} h wall over {int(tot['runs'])} run(s), "
+              f"{int(result['update'])} updates"]
+    warm = tot.get("init_from")
+    steps, hours = int(tot["steps"]), float(tot["wall_s"]) / 3600
+    while isinstance(warm, dict):
+        lines.append(f"- after the warm start `{warm.get('checkpoint', '?')}`: "
+                     f"{int(warm.get('steps', 0)):,} steps, "
+                     f"{float(warm.get('wall_s', 0.0)) / 3600:.2f} h")
+        steps += int(warm.get("steps", 0))
+        hours += float(warm.get("wall_s", 0.0)) / 3600
+        warm = warm.get("init_from")
+    lines.append(f"- in all: {steps:,} environment steps, {hours:.2f} h")
+    val = result.get("history", [])
+    if val:
+        best = min(val, key=lambda r: r["val_final_error"])
+        lines += ["", "## Validation", "",
+                  f"{len(val)} validations on split {args['val_split']} "
+                  f"({args['val_episodes']} seeded episodes each); best final STFT L1 "
+                  f"{best['val_final_error'] * 1e3:.3f}e-3 at {int(best['steps']):,} steps "
+                  f"(update {int(best['update'])}, `best.pt`); last "
+                  f"{val[-1]['val_final_error'] * 1e3:.3f}e-3 at {int(val[-1]['steps']):,}.",
+                  "", f"![learning curve]({CURVE_PNG})"]
+    return "\n".join(lines) + "\n"
+
+
+__all__ = ["CURVE_FORMAT_VERSION", "CURVE_JSON", "CURVE_PNG", "RUN_CARD", "curve_record",
+           "load_curves", "plot_curves", "run_card", "write_curves"]

@@ -329,6 +329,8 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                              f"{info.world_size}; resume with the same number of processes")
         rank_state = unpack(ranks[info.rank])
     totals["runs"] = int(totals["runs"]) + 1
+    earlier_commands = list(totals.get("commands", []))
+    totals["commands"] = [*earlier_commands, train_command(asdict(a))]
     if warm_totals:  # the compute of the run this one started from (e.g. the imitation)
         totals["init_from"] = {"checkpoint": a.init_from, **warm_totals}
     if info.distributed:  # every process starts from rank 0's weights
@@ -472,7 +474,29 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
               "this_run": {"steps": steps_done, "wall_s": run.elapsed()},
               "totals": ex["totals"], "imitation": imitation_log}
     run.write_result(result)
+    if info.is_main:
+        _write_run_card(out, result, asdict(a), earlier_commands)
     return result
+
+
+def _write_run_card(out: Path, result: dict[str, Any], args: dict[str, Any],
+                    earlier: list[str]) -> None:
+    from activerir.io import write_text_atomic
+    from activerir.training.curves import RUN_CARD, run_card
+
+    write_text_atomic(out / RUN_CARD, run_card(result, args, [*earlier, train_command(args)]))
+
+
+def train_command(args: dict[str, Any]) -> str:
+    """The train-policy command line of a run's saved args: the flags that differ from the
+    defaults (args this version does not know are left out)."""
+    from dataclasses import fields
+
+    from activerir.io import changed_flags
+
+    known = {f.name for f in fields(TrainPolicyArgs)}
+    kw = {k: tuple(v) if isinstance(v, list) else v for k, v in args.items() if k in known}
+    return "activerir train-policy" + changed_flags(TrainPolicyArgs(**kw))
 
 
 def _frozen_source(model: AcousticModel, spec: str) -> torch.nn.Module:
@@ -511,4 +535,4 @@ def cmd_train_policy(a: TrainPolicyArgs) -> int:
 
 
 __all__ = ["REWARDS", "TrainPolicyArgs", "cmd_train_policy", "run_policy_episodes",
-           "train_policy"]
+           "train_command", "train_policy"]
