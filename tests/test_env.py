@@ -23,7 +23,7 @@ from activerir.env import (
     Queries,
     encode_action,
 )
-from activerir.env.config import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT
+from activerir.env.config import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, RewardConfig
 from activerir.env.environment import PROFILE_VAR, ROOT_VAR
 from activerir.env.tables import build_env_tables, camera_config
 from activerir.vision.projection import MapConfig, project_cells
@@ -378,6 +378,70 @@ def test_pose_noise_drifts_the_reading_reproducibly(scenes, tables):
     err = np.abs(np.angle(np.exp(1j * (angle - true))))
     assert err.max() > 0.01  # the reading drifts away from the true heading
     np.testing.assert_allclose(a[:, :2], 0, atol=1.0)  # turning only: drift, no jump
+
+
+def test_lattice_pose_estimate_removes_a_constructed_drift() -> None:
+    """Dead reckoning snapped to the action lattice: readings that drift (a random walk of a
+    few cm and degrees a step, 1.2 m and 40 degrees by the end) give back the true path
+    exactly; one step's error past half a lattice step is not corrected."""
+    from activerir.env.pose import snap_increment, wrap_angle
+
+    rng = np.random.default_rng(0)
+    moves = np.array([[1, 0, 0], [0, 1, 0], [0, 0, math.pi / 2], [0, 0, 0], [-1, 0, -math.pi / 2]])
+    true = np.cumsum(moves[rng.integers(len(moves), size=300)], axis=0)
+    drift = np.cumsum(rng.normal(0, [0.05, 0.05, 0.04], size=(300, 3)), axis=0)
+    reading = true + drift
+    assert np.abs(drift[-1, :2]).max() > 0.5  # snapping the reading itself would fail
+    est = np.cumsum(snap_increment(np.diff(reading, axis=0, prepend=0)), axis=0)
+    np.testing.assert_allclose(est[:, :2], true[:, :2], atol=1e-9)
+    np.testing.assert_allclose(wrap_angle(est[:, 2] - true[:, 2]), 0, atol=1e-9)
+    jump = snap_increment(np.array([[0.6, 0.0, 0.0]]))
+    assert jump[0, 0] == 1.0  # a 0.6 m error on a standing step reads as a move
+
+
+def test_env_lattice_estimate_reads_the_noiseless_pose_under_noise(scenes, tables):
+    """With the report's pose and actuation noise, the raw reading drifts; the lattice
+    estimate is the noiseless reading at every step (collisions included), and the renderer
+    given the agent's believed sample poses equals the true-pose one only where there is no
+    noise."""
+    from activerir.env.config import PoseNoise
+    from activerir.models.acoustic import acoustic_model_from_spec
+
+    actions = np.random.default_rng(4).integers(6, size=60)
+
+    def run(noise: PoseNoise, estimate: str):
+        cfg = EnvConfig(time_budget=60, sample_budget=8, pose_noise=noise,
+                        pose_estimate=estimate, reward=RewardConfig(acoustic=0.0))
+        env = make_env(scenes, tables, config=cfg)
+        env.reset(seed=5)
+        poses, hits = [], 0
+        for act in actions:
+            obs, _, _, _, info = env.step(int(act))
+            poses.append(obs["pose"])
+            hits += int(info["collision"])
+        return env, np.array(poses), hits
+
+    noisy = PoseNoise(sensor_xy=0.03, sensor_theta=0.02, actuation_xy=0.05,
+                      actuation_theta=0.035)
+    clean_env, clean, hits = run(PoseNoise(), "reading")
+    _, raw, _ = run(noisy, "reading")
+    lat_env, lat, _ = run(noisy, "lattice")
+    assert hits > 0 and np.abs(raw - clean).max() > 0.05
+    np.testing.assert_allclose(lat, clean, atol=1e-6)
+    model = acoustic_model_from_spec("nearest", scenes[0].spec_profile)
+    core = clean_env.core
+    assert core.eval_error(0, model, poses="reading") == core.eval_error(0, model)
+    raw_env = run(noisy, "reading")[0]
+    diff = raw_env.core.believed_poses(0) - lat_env.core.believed_poses(0)
+    assert np.abs(diff).max() > 0.01  # the raw estimate misplaces the samples
+    with pytest.raises(ValueError, match="poses="):
+        core.eval_error(0, model, poses="noisy")
+    with pytest.raises(ValueError, match="pose_estimate"):
+        EnvConfig(pose_estimate="gps")
+    with pytest.raises(ValueError, match="noise parts"):
+        PoseNoise.default_noisy("wheels")
+    sensor = PoseNoise.default_noisy("sensor")
+    assert sensor.sensor_xy > 0 and sensor.actuation_xy == 0 == sensor.actuation_theta
 
 
 # ---------------------------------------------------------------------- the batched environment

@@ -134,11 +134,23 @@ class PoseNoise:
         return any((self.sensor_xy, self.sensor_theta, self.actuation_xy, self.actuation_theta))
 
     @classmethod
-    def default_noisy(cls) -> PoseNoise:
+    def default_noisy(cls, parts: str = "both") -> PoseNoise:
         """Our setting for the robustness experiment (the paper gives no values): 1 cm and
-        0.5 degree of sensor drift per step, 5 cm and 2 degrees of error per executed action."""
-        return cls(sensor_xy=0.01, sensor_theta=math.radians(0.5), actuation_xy=0.05,
-                   actuation_theta=math.radians(2.0))
+        0.5 degree of sensor drift per step, 5 cm and 2 degrees of error per executed action;
+        ``parts`` ``sensor`` or ``actuation`` keeps only that half (to split its cost)."""
+        if parts not in NOISE_PARTS:
+            raise ValueError(f"noise parts {parts!r}: expected one of {', '.join(NOISE_PARTS)}")
+        sensor = parts in ("both", "sensor")
+        act = parts in ("both", "actuation")
+        return cls(sensor_xy=0.01 * sensor, sensor_theta=math.radians(0.5) * sensor,
+                   actuation_xy=0.05 * act, actuation_theta=math.radians(2.0) * act)
+
+
+#: which half of the pose noise is on (PoseNoise.default_noisy)
+NOISE_PARTS = ("both", "sensor", "actuation")
+#: the agent's pose estimate: its raw noisy reading, or dead reckoning on the action lattice
+#: (each step's change of reading snapped to a whole move: 0 or 1 m, 0 or 90 degrees)
+POSE_ESTIMATES = ("reading", "lattice")
 
 
 @dataclass(frozen=True)
@@ -163,8 +175,16 @@ class EnvConfig:
     """Side of the visit-count cells of the novelty reward (m)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
     pose_noise: PoseNoise = field(default_factory=PoseNoise)
+    pose_estimate: str = "reading"
+    """What the agent observes as its pose (and reports for its samples): ``reading``, the
+    noisy reading; ``lattice``, each step's change of reading snapped to the action lattice
+    (a move is 1 m along a start-frame axis or nothing, a turn 90 degrees), which recovers the
+    true pose while a step's error stays under half a lattice step (see ``env.pose``)."""
 
     def __post_init__(self) -> None:
+        if self.pose_estimate not in POSE_ESTIMATES:
+            raise ValueError(f"pose_estimate={self.pose_estimate!r}: expected one of "
+                             f"{', '.join(POSE_ESTIMATES)}")
         if self.time_budget < 1:
             raise ValueError(f"time_budget T={self.time_budget}: expected >= 1 step")
         if self.sample_budget < 1:

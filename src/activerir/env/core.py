@@ -20,7 +20,7 @@ Step t, action (motion, sample), at pose P_t where view V_t was observed:
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -28,7 +28,15 @@ import numpy as np
 from activerir.data.acoustic_model import AcousticModel, Context, Queries
 from activerir.env.config import EnvConfig
 from activerir.env.mapping import SAMPLED, VISITED, egocentric_crop, mark_views
-from activerir.env.pose import draw_noise, heading_theta, pose_observation, step_noise, wrap_angle
+from activerir.env.pose import (
+    draw_noise,
+    from_relative,
+    heading_theta,
+    pose_observation,
+    snap_increment,
+    step_noise,
+    wrap_angle,
+)
 from activerir.env.rewards import (
     acoustic_reward,
     coverage_reward,
@@ -131,6 +139,10 @@ class EpisodeBatch:
         self.last_echo = np.full(b, -1, np.int64)  # view sampled on the previous step
         self.explored = np.zeros(b, np.int64)  # explored cells
         self.pose_err = np.zeros((b, 3))
+        # pose_estimate "lattice": the estimate and the raw reading it was last updated from
+        self.lattice = cfg.pose_estimate == "lattice"
+        self.pose_est = np.zeros((b, 3))
+        self.raw_prev = np.zeros((b, 3))
         self.noise = np.zeros((b, t, 2, 3))
         self.path = np.full((b, t + 1), -1, np.int64)  # views visited, step by step
         self.collided = np.zeros(b, bool)
@@ -179,6 +191,8 @@ class EpisodeBatch:
         self.context_reading[rows] = 0.0
         self.last_echo[rows] = -1
         self.pose_err[rows] = 0.0
+        self.pose_est[rows] = 0.0
+        self.raw_prev[rows] = 0.0
         self.noise[rows] = np.stack([s.noise for s in starts])
         self.path[rows] = -1
         self.path[rows, 0] = view
@@ -230,6 +244,11 @@ class EpisodeBatch:
         if self.noisy:
             self.pose_err[rows] = step_noise(self.pose_err[rows], self.noise[rows, t - 1],
                                              ~collide, motion == 0)
+        if self.lattice:
+            raw = self.raw_reading(rows)
+            est = self.pose_est[rows] + snap_increment(raw - self.raw_prev[rows])
+            est[:, 2] = wrap_angle(est[:, 2])
+            self.pose_est[rows], self.raw_prev[rows] = est, raw
 
         # 3. map and visits
         explored_prev = self.explored[rows]
@@ -354,7 +373,8 @@ class EpisodeBatch:
         pred = self.model.predict(self._context_of_views(sc, views), queries)
         return query_errors(np.asarray(pred, np.float32), st.query_mag)
 
-    def eval_error(self, row: int, model: AcousticModel, samples: int | None = None) -> float:
+    def eval_error(self, row: int, model: AcousticModel, samples: int | None = None,
+                   poses: str = "true") -> float:
         """Mean STFT L1 of ``model`` on episode ``row``'s scene's evaluation queries against
         their low-noise ground truth, given the first ``samples`` of its context (default all):
         the paper's metric, an episode's final error. With no sample, the error of predicting
@@ -373,9 +393,22 @@ class EpisodeBatch:
             gt = self._eval_targets[sc] = eval_targets(scene)
         if n == 0:
             return float(empty_context_errors(gt).mean())
-        pred = model.predict(self._context_of_views(sc, self.context[row, :n]),
-                             Queries(scene.eval_src, scene.eval_rcv))
+        context = self._context_of_views(sc, self.context[row, :n])
+        if poses == "reading":  # the poses the agent believes it sampled at
+            context = replace(context, poses=self.believed_poses(row)[:n])
+        elif poses != "true":
+            raise ValueError(f"poses={poses!r}: expected 'true' or 'reading'")
+        pred = model.predict(context, Queries(scene.eval_src, scene.eval_rcv))
         return float(query_errors(np.asarray(pred, np.float32), gt).mean())
+
+    def believed_poses(self, row: int) -> np.ndarray:
+        """(C, 3) scene-frame poses of episode ``row``'s samples as the agent believes them:
+        its pose estimates at the samples, placed from the start pose (which it knows)."""
+        c = int(self.taken[row])
+        start = int(self.start_view[row])
+        xy0 = self.tables.view_xy[start][None].repeat(c, 0)
+        th0 = np.full(c, float(heading_theta(start % 4)))
+        return from_relative(self.context_reading[row, :c], xy0, th0)
 
     def _context_of_views(self, scene_index: int, views: np.ndarray) -> Context:
         """The context of global view ids ``views`` of scene ``scene_index`` (true poses)."""
@@ -421,6 +454,14 @@ class EpisodeBatch:
 
     # ------------------------------------------------------------------ observation
     def pose_reading(self, rows: np.ndarray) -> np.ndarray:
+        """(R, 3) the agents' pose estimates relative to their starts (x, y, theta): the raw
+        reading (:meth:`raw_reading`), or with ``pose_estimate="lattice"`` the dead
+        reckoning on it snapped to the action lattice."""
+        if self.lattice:
+            return self.pose_est[rows].copy()
+        return self.raw_reading(rows)
+
+    def raw_reading(self, rows: np.ndarray) -> np.ndarray:
         """(R, 3) x, y, theta of the agents' poses relative to their starts, plus noise."""
         tab = self.tables
         view = self.view[rows]

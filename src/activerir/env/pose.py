@@ -66,6 +66,18 @@ def draw_noise(rng: np.random.Generator, steps: int, noise: PoseNoise) -> np.nda
     return rng.standard_normal((steps, 2, 3)) * std
 
 
+def snap_increment(delta: np.ndarray) -> np.ndarray:
+    """(B, 3) changes of pose reading (dx, dy in the start frame, dtheta) snapped to the
+    action lattice: x and y to whole metres, theta to a multiple of 90 degrees. The agent moves
+    by whole lattice steps (1 m along a start-frame axis, or a 90-degree turn, or not at all),
+    so where a step's reading error is under half a step the snapped change is the true one
+    and dead reckoning on it carries no drift."""
+    d = np.asarray(delta, np.float64)
+    out = np.round(d)
+    out[:, 2] = np.round(wrap_angle(d[:, 2]) / (np.pi / 2)) * (np.pi / 2)
+    return out
+
+
 def step_noise(err: np.ndarray, incr: np.ndarray, executed: np.ndarray,
                forward: np.ndarray) -> np.ndarray:
     """The next pose-reading errors (B, 3) from errors (B, 3) and this step's increments

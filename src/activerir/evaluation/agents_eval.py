@@ -50,6 +50,9 @@ class EvalAgentsArgs:
     reuse: bool = True  # keep the agents OUT.json holds for the same episodes, renderer, data
     reuse_from: str = ""  # more eval-agents JSON files to keep agents from, comma-separated
     pose_noise: bool = False  # noisy pose readings and actuation (PoseNoise.default_noisy)
+    noise_parts: str = "both"  # with --pose-noise: both, sensor (drift) or actuation only
+    pose_estimate: str = "reading"  # the agent's pose: reading (noisy) or lattice (corrected)
+    context_poses: str = "true"  # the renderer's sample poses: true, or reading (the agent's)
     episode_curves: bool = True  # each episode's error curve in OUT.json (off: means only)
     threads: int = 0  # torch threads (0: torch's default); 1 when evaluations run side by side
 
@@ -83,9 +86,11 @@ def expand_eval_agents(spec: str) -> list[str]:
 
 
 def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int,
-                      scene_id: str, model: AcousticModel) -> dict[str, Any]:
+                      scene_id: str, model: AcousticModel, context_poses: str = "true"
+                      ) -> dict[str, Any]:
     """One seeded episode; its return, samples, explored area, collisions and error curve
-    (``curve[t]``: the error after t steps, t = 0..T)."""
+    (``curve[t]``: the error after t steps, t = 0..T), the renderer given the samples' true
+    poses or (``context_poses="reading"``) the agent's estimates of them."""
     agent = (_PrivilegedOracle(env, model, seed) if agent_name == ORACLE
              else make_agent(agent_name, env.config, seed=seed))
     obs, info = env.reset(seed=seed, options={"scene_id": scene_id})
@@ -98,7 +103,8 @@ def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int
     t = np.arange(env.config.time_budget + 1)
     taken = np.searchsorted(np.sort(steps) + 1, t, side="right")  # samples after t steps
     # the error given the first k samples, k = 0..C (k = 0: predicting silence, the reward's L_0)
-    errs = np.array([env.core.eval_error(0, model, k) for k in range(len(steps) + 1)])
+    errs = np.array([env.core.eval_error(0, model, k, poses=context_poses)
+                     for k in range(len(steps) + 1)])
     return {"seed": seed, "scene_id": scene_id, "return": ret, "samples": len(steps),
             "explored_area": float(info["explored_area"]), "collisions": collisions,
             "final_error": float(errs[-1]), "curve": errs[taken].tolist()}
@@ -110,7 +116,12 @@ def episodes_key(a: EvalAgentsArgs, scenes: list[Any]) -> str:
     from activerir.models.pretrained import resolve_weights
 
     weights = resolve_weights(a.model) if a.model != "nearest" else None
-    noise = {"pose_noise": asdict(PoseNoise.default_noisy())} if a.pose_noise else {}
+    noise: dict[str, Any] = ({"pose_noise": asdict(PoseNoise.default_noisy(a.noise_parts))}
+                             if a.pose_noise else {})
+    if a.pose_estimate != "reading":
+        noise["pose_estimate"] = a.pose_estimate
+    if a.context_poses != "true":
+        noise["context_poses"] = a.context_poses
     return config_hash({
         "plan": [a.split, a.profile, a.episodes_per_scene, a.seed, a.num_scenes],
         "budgets": [a.time_budget, a.sample_budget], "eval_format": REPORT_FORMAT_VERSION,
@@ -184,8 +195,11 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
         torch.set_num_threads(a.threads)
     scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
     model = acoustic_model_from_spec(a.model, scenes[0].spec_profile)
+    if a.context_poses not in ("true", "reading"):
+        raise ValueError(f"--context-poses {a.context_poses!r}: expected true or reading")
     cfg = EnvConfig(time_budget=a.time_budget, sample_budget=a.sample_budget,
-                    pose_noise=PoseNoise.default_noisy() if a.pose_noise else PoseNoise())
+                    pose_noise=(PoseNoise.default_noisy(a.noise_parts) if a.pose_noise
+                                else PoseNoise()), pose_estimate=a.pose_estimate)
     env = ActiveAcousticSamplingEnv(a.split, a.profile, scenes=scenes, acoustic_model=model,
                                     config=cfg, tables=build_env_tables(scenes, cfg))
     plan = [(a.seed + i, scenes[i % len(scenes)].scene_id)
@@ -207,7 +221,7 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
             continue
         eps = []
         for seed, sid in plan:
-            eps.append(run_agent_episode(env, name, seed, sid, model))
+            eps.append(run_agent_episode(env, name, seed, sid, model, a.context_poses))
             bar.update()
         final = np.array([e["final_error"] for e in eps])
         report["agents"][agent_label(name)] = {

@@ -55,7 +55,7 @@ def observation_signature(env_config: dict[str, Any], input_space: dict[str, Any
     """What the policy observes: the environment settings that shape its observations and
     the policy's input shapes (JSON-able, compared on resume)."""
     keys = ("image_size", "map_size", "map_cell", "max_depth", "obstacle_heights",
-            "time_budget", "sample_budget", "pose_noise")
+            "time_budget", "sample_budget", "pose_noise", "pose_estimate")
     sig: dict[str, Any] = {k: env_config[k] for k in keys if k in env_config}
     sig["inputs"] = {k: [list(shape), str(dtype)] for k, (shape, dtype) in input_space.items()}
     return _jsonable(sig)
