@@ -45,6 +45,27 @@ class _EpisodeMap:
     blocked: set[tuple[int, int, int]] = field(default_factory=set)  # (col, row, heading)
 
 
+def _pack_bits(grid: np.ndarray) -> np.ndarray:
+    """A (G, G) bool grid as compressed bits (uint8; mostly empty maps take a few KB)."""
+    import zlib
+
+    return np.frombuffer(zlib.compress(np.packbits(grid).tobytes(), 6), np.uint8).copy()
+
+
+def _unpack_bits(data: np.ndarray, g: int) -> np.ndarray:
+    """Inverse of :func:`_pack_bits` for a (g, g) grid; ValueError if it is not one."""
+    import zlib
+
+    try:
+        bits = np.frombuffer(zlib.decompress(np.asarray(data, np.uint8).tobytes()), np.uint8)
+    except zlib.error as e:
+        raise ValueError(f"a frontier map that does not decompress ({e})") from None
+    if len(bits) != (g * g + 7) // 8:
+        raise ValueError(f"a frontier map of {len(bits) * 8} cells; this agent plans on "
+                         f"({g}, {g}) (another map_cell or lattice?)")
+    return np.unpackbits(bits, count=g * g).reshape(g, g).astype(bool)
+
+
 class FrontierAgent(Agent):
     """Frontier exploration on the agent's own map.
 
@@ -81,8 +102,8 @@ class FrontierAgent(Agent):
     def state_dict(self) -> dict[str, Any]:
         """The base agent's state and every episode's map (grids, visited and blocked nodes
         as integer arrays)."""
-        maps = [{"known": m.known.copy(), "occupied": m.occupied.copy(),
-                 "blocked_cells": m.blocked_cells.copy(),
+        maps = [{"known": _pack_bits(m.known), "occupied": _pack_bits(m.occupied),
+                 "blocked_cells": _pack_bits(m.blocked_cells),
                  "visited": np.array(sorted(m.visited), np.int64).reshape(-1, 2),
                  "blocked": np.array(sorted(m.blocked), np.int64).reshape(-1, 3)}
                 for m in self._maps]
@@ -93,12 +114,9 @@ class FrontierAgent(Agent):
         g = self.grid
         maps = []
         for m in state["maps"]:
-            if np.shape(m["known"]) != (g, g):
-                raise ValueError(f"a frontier map of shape {np.shape(m['known'])}; this agent "
-                                 f"plans on ({g}, {g}) cells (another map_cell or lattice?)")
-            maps.append(_EpisodeMap(
-                np.asarray(m["known"], bool).copy(), np.asarray(m["occupied"], bool).copy(),
-                np.asarray(m["blocked_cells"], bool).copy(),
+            known, occupied, blocked = (_unpack_bits(m[k], g) for k in
+                                        ("known", "occupied", "blocked_cells"))
+            maps.append(_EpisodeMap(known, occupied, blocked,
                 {(int(c), int(r)) for c, r in np.asarray(m["visited"]).reshape(-1, 2)},
                 {(int(c), int(r), int(k)) for c, r, k in np.asarray(m["blocked"]).reshape(-1, 3)}))
         self._maps = maps

@@ -33,7 +33,8 @@ final STFT L1 and return, training return, against those steps) are written as
 
 Beyond the paper: ``--imitate TEACHER`` trains the policy by behaviour cloning of a teacher
 instead of PPO (:mod:`activerir.training.imitation`), and ``--init-from CKPT`` starts PPO from
-such a checkpoint's weights. ``--preset fast`` reads frozen FS-RIR features of its views and
+such a checkpoint's weights (a frozen-features policy keeps the encoders it was trained on).
+``--preset fast`` reads frozen FS-RIR features of its views and
 echoes (:mod:`activerir.models.policy`), for throughput. With ``--defer-rewards`` the
 acoustic rewards of a rollout are computed at its end in batched renderer calls (the same
 rewards; TensorBoard's ``episode/return`` then leaves the acoustic term out).
@@ -119,7 +120,7 @@ class TrainPolicyArgs:
     sample_budget: int = EnvConfig.sample_budget  # N
     seed: int = 0  # run seed
     val_every: int = 25  # updates between validations (0: only at the end)
-    val_episodes: int = 8  # validation episodes (seeded, the same every time)
+    val_episodes: int = 8  # validation episodes, seeded, the same every time (0: no validation)
     val_split: str = "val"  # split validated on
     num_train_scenes: int | None = None  # use only the first N training scenes (all: None)
     num_val_scenes: int | None = None  # validate on only the first N scenes of val_split
@@ -131,6 +132,8 @@ class TrainPolicyArgs:
     imitate: str = ""  # behaviour cloning of a teacher (frontier, oracle) instead of PPO
     reward_queries: int = 60  # K, fixed queries per scene of the acoustic reward (paper: 60)
     defer_rewards: bool = False  # compute a rollout's acoustic rewards at its end, batched
+    pose_noise: bool = False  # train under the report's pose and actuation noise
+    pose_estimate: str = "reading"  # the agent's pose: reading (noisy) or lattice (corrected)
     threads: int = 0  # torch threads (0: torch's default)
     progress: bool = True  # show a progress bar
 
@@ -157,8 +160,12 @@ class TrainPolicyArgs:
         over["num_queries"] = self.reward_queries
         if self.reference_error is not None:
             over["reference_error"] = self.reference_error
+        from activerir.env.config import PoseNoise
+
         return EnvConfig(time_budget=self.time_budget, sample_budget=self.sample_budget,
-                         reward=replace(RewardConfig(), **over))
+                         reward=replace(RewardConfig(), **over),
+                         pose_noise=PoseNoise.default_noisy() if self.pose_noise else PoseNoise(),
+                         pose_estimate=self.pose_estimate)
 
 
 class EpisodeStats:
@@ -219,8 +226,8 @@ def _load_weights(policy: ActiveRIRPolicy, path: str) -> dict[str, Any]:
     if theirs != mine:
         diff = {k: (v, mine[k]) for k, v in theirs.items() if mine[k] != v}
         raise ValueError(f"--init-from {path}: its policy config differs from this run's "
-                         f"(field: (checkpoint, this run)) {diff}; train with --preset "
-                         f"{other.config.preset} or start from scratch")
+                         f"(field: (checkpoint, this run)) {diff}; train with its preset "
+                         f"({other.config.preset}) and reward, or start from scratch")
     policy.load_state_dict(other.state_dict())
     return dict(raw["extra"].get("totals", {}))
 
@@ -285,8 +292,14 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     # flush_acoustic); the final-error term needs them at once
     env.core.defer_acoustic = a.defer_rewards and teacher is None and cfg_env.reward.final == 0
 
-    source = _frozen_source(model, a.model) if policy_cfg.features == "frozen" else None
-    if source is not None:  # the frozen encoders read their inputs as the renderer's preset
+    source = None
+    if policy_cfg.features == "frozen" and a.init_from:  # a warm start keeps the encoders
+        # it was trained on (loaded with its weights below)
+        policy_cfg = replace(policy_cfg,
+                             frozen_preset=load_policy(a.init_from)[0].config.frozen_preset)
+    elif policy_cfg.features == "frozen":
+        source = _frozen_source(model, a.model)
+        # the frozen encoders read their inputs as the renderer's preset
         policy_cfg = replace(policy_cfg, frozen_preset=source.config.preset)
     policy = ActiveRIRPolicy(policy_cfg)
     if source is not None:
@@ -448,7 +461,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                 v = validate()
                 if v < best_val:
                     best_val = v
-                    save_policy(best, policy, {"update": update, "best_val": best_val,
+                    save_slim(best, policy, {"update": update, "best_val": best_val,
                                                "history": history, "args": asdict(a),
                                                "env": asdict(cfg_env), "run": run_sig,
                                                "totals": run_totals()})
@@ -458,13 +471,13 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
             if run.checkpoint_due() and update < a.updates:
                 ex = extra_state()
                 if info.is_main:
-                    save_policy(last, policy, ex, opt)
+                    save_slim(last, policy, ex, opt)
                 run.checkpointed()
     finally:
         run.bar.close()
         ex = extra_state()
         if info.is_main:
-            save_policy(last, policy, ex, opt)
+            save_slim(last, policy, ex, opt)
             save_curves()
         run.close()
         cleanup(info)
@@ -487,6 +500,17 @@ def _write_run_card(out: Path, result: dict[str, Any], args: dict[str, Any],
     write_text_atomic(out / RUN_CARD, run_card(result, args, [*earlier, train_command(args)]))
 
 
+def save_slim(path: Path, policy: ActiveRIRPolicy, extra: dict[str, Any],
+              optimizer: torch.optim.Optimizer | None = None) -> Path:
+    """A training checkpoint without a frozen-features policy's encoders where they are a
+    committed renderer's (:func:`~activerir.models.policy.slim_state`: most of its bytes; a
+    run's state is small enough to commit); :func:`load_policy` restores them."""
+    from activerir.models.policy import slim_state
+
+    state, tag = slim_state(policy)
+    return save_policy(path, policy, {**extra, **tag}, optimizer, state_dict=state)
+
+
 def train_command(args: dict[str, Any]) -> str:
     """The train-policy command line of a run's saved args: the flags that differ from the
     defaults (args this version does not know are left out)."""
@@ -501,9 +525,12 @@ def train_command(args: dict[str, Any]) -> str:
 
 def _frozen_source(model: AcousticModel, spec: str) -> torch.nn.Module:
     """The FS-RIR whose encoders a frozen-features policy copies: the reward renderer if it
-    is one, else the committed FS-RIR."""
+    is one (the base of a level corrector over one), else the committed FS-RIR."""
     from activerir.models.acoustic import FSRIRModel
+    from activerir.models.level import LevelCorrectedModel
 
+    if isinstance(model, LevelCorrectedModel):
+        model = model.base
     if isinstance(model, FSRIRModel):
         return model.model
     from activerir.models.pretrained import default_weights
