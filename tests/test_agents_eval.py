@@ -135,3 +135,17 @@ def test_pose_noise_moves_a_map_reading_agent_and_is_seeded(tiny_root, tmp_path)
     clean, noisy, again = run(False), run(True), run(True)
     assert noisy == again
     assert [e["curve"] for e in clean] != [e["curve"] for e in noisy]
+
+
+def test_regression_the_corrector_and_its_base_never_share_episodes() -> None:
+    """Episodes scored by the default renderer (the level corrector over the committed FS-RIR)
+    and by that FS-RIR alone were keyed by the FS-RIR file's digest alike, so one could be
+    reused for the other; the corrector's key now holds its own file's digest too."""
+    from activerir.evaluation.agents_eval import EvalAgentsArgs, episodes_key
+    from activerir.models.pretrained import default_weights
+
+    level = episodes_key(EvalAgentsArgs(model="default"), [])
+    alone = episodes_key(EvalAgentsArgs(model="fsrir"), [])
+    assert level != alone
+    assert alone == episodes_key(EvalAgentsArgs(model=str(default_weights())), [])
+    assert episodes_key(EvalAgentsArgs(model="nearest"), []) not in (level, alone)

@@ -27,7 +27,7 @@ from activerir.agents.rollout import agent_label
 from activerir.data.acoustic_model import AcousticModel
 from activerir.env.config import EnvConfig, PoseNoise
 from activerir.env.environment import ActiveAcousticSamplingEnv
-from activerir.io import config_hash, file_digest, write_json_atomic, write_text_atomic
+from activerir.io import config_hash, write_json_atomic, write_text_atomic
 
 REPORT_FORMAT_VERSION = 1
 
@@ -112,10 +112,11 @@ def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int
 
 def episodes_key(a: EvalAgentsArgs, scenes: list[Any]) -> str:
     """What an agent's episodes depend on besides the agent: the seeded plan, the budgets,
-    the renderer (its weights file's digest) and the scenes (their build hashes)."""
-    from activerir.models.pretrained import resolve_weights
+    the renderer (its weights files' digest: a level corrector's and its base's) and the
+    scenes (their build hashes)."""
+    from activerir.models.acoustic import renderer_digest
 
-    weights = resolve_weights(a.model) if a.model != "nearest" else None
+    digest = renderer_digest(a.model) if a.model != "nearest" else None
     noise: dict[str, Any] = ({"pose_noise": asdict(PoseNoise.default_noisy(a.noise_parts))}
                              if a.pose_noise else {})
     if a.pose_estimate != "reading":
@@ -125,7 +126,7 @@ def episodes_key(a: EvalAgentsArgs, scenes: list[Any]) -> str:
     return config_hash({
         "plan": [a.split, a.profile, a.episodes_per_scene, a.seed, a.num_scenes],
         "budgets": [a.time_budget, a.sample_budget], "eval_format": REPORT_FORMAT_VERSION,
-        "model": file_digest(weights) if weights is not None else a.model,
+        "model": digest if digest is not None else a.model,
         "scenes": [[d.scene_id, d.meta.get("config_hash"), d.meta.get("scene_digest")]
                    for d in scenes], **noise})
 

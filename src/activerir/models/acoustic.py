@@ -425,6 +425,24 @@ def resolve_renderer(spec: str) -> Path | None:
     return resolve_weights("default" if spec == "fsrir" else spec)
 
 
+def renderer_digest(spec: str) -> str | None:
+    """What a renderer spec's predictions depend on, as one digest: its file's, and for a
+    level corrector its base's too (so results of the corrector and of its base alone never
+    pass for each other); None for a spec that names no file (``nearest``, say)."""
+    from activerir.io import file_digest
+    from activerir.models.level import is_level
+
+    path = resolve_renderer(spec)
+    if path is None:
+        return None
+    if not is_level(path):
+        return file_digest(path)
+    from activerir.models.level import LevelNet
+
+    base = resolve_renderer(str(LevelNet.load(path)[1].get("base", "fsrir")))
+    return f"level:{file_digest(path)}:{file_digest(base) if base is not None else '?'}"
+
+
 def load_renderer(path: str | Path, spec_profile: str | None = None,
                   bounds: Bounds | None = None) -> AcousticModel:
     """An FS-RIR checkpoint, or a level corrector over the base renderer its file names."""
