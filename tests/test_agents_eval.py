@@ -149,3 +149,29 @@ def test_regression_the_corrector_and_its_base_never_share_episodes() -> None:
     assert level != alone
     assert alone == episodes_key(EvalAgentsArgs(model=str(default_weights())), [])
     assert episodes_key(EvalAgentsArgs(model="nearest"), []) not in (level, alone)
+
+
+def test_eval_noise_splits_the_cost_and_the_lattice_estimate_undoes_it(tiny_root, tmp_path
+                                                                       ) -> None:
+    """Frontier (it plans on the map it pastes at its pose readings) under the settings of
+    ``eval-noise``: noise changes its episodes; with the lattice estimate it sees its exact
+    pose, so its episodes and errors are the clean ones even with the renderer given its
+    believed poses; the two shares add up to the total; bad settings are refused."""
+    from activerir.evaluation.noise import EvalNoiseArgs, evaluate_noise, markdown
+
+    a = EvalNoiseArgs(agent="frontier", profile="tiny", root=str(tiny_root), model="nearest",
+                      episodes_per_scene=2, time_budget=30, sample_budget=4,
+                      settings=("clean", "behaviour", "believed", "lattice"),
+                      out=str(tmp_path / "noise"))
+    rep = evaluate_noise(a, progress=False)
+    s = rep["summary"]
+    fin = s["final_error"]
+    assert fin["lattice"] == fin["clean"]
+    assert fin["behaviour"] != fin["clean"]
+    sh = s["shares"]
+    assert sh["behaviour"] + sh["renderer_poses"] == pytest.approx(sh["total_cost"])
+    assert "| lattice |" in markdown(rep) and (tmp_path / "noise" / "believed.json").exists()
+    with pytest.raises(ValueError, match="--settings"):
+        evaluate_noise(EvalNoiseArgs(settings=("clean", "wind")), progress=False)
+    with pytest.raises(ValueError, match="--settings"):
+        evaluate_noise(EvalNoiseArgs(settings=("behaviour",)), progress=False)

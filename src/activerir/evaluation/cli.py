@@ -8,6 +8,7 @@ from pathlib import Path
 
 from activerir.evaluation.agents_eval import EvalAgentsArgs, cmd_eval_agents
 from activerir.evaluation.headroom import HeadroomArgs, cmd_eval_headroom
+from activerir.evaluation.noise import EvalNoiseArgs, cmd_eval_noise
 from activerir.evaluation.renderer_eval import (
     EvalSettings,
     evaluate,
@@ -75,6 +76,9 @@ COMMANDS = {
                     "run baselines and trained policies on seeded test episodes (Table I)", ()),
     "eval-headroom": (HeadroomArgs, cmd_eval_headroom,
                       "does where the samples are taken matter? noise, context size, oracle", ()),
+    "eval-noise": (EvalNoiseArgs, cmd_eval_noise,
+                   "where the cost of pose and actuation noise comes from, setting by setting",
+                   ()),
     "eval-renderer": (EvalRendererArgs, cmd_eval_renderer,
                       "evaluate acoustic models over context sizes", ()),
     "reproduce": (ReproduceArgs, cmd_reproduce,
