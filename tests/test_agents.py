@@ -152,3 +152,39 @@ def test_regression_frontier_map_dilated_incrementally_equals_the_whole_map(tiny
         if truncated:
             break
     assert checked > 10  # obstacles were seen, so the check compared something
+
+
+def test_regression_frontier_block_counts_and_graph_equal_the_recounted_ones(tiny_data, tables):
+    """The frontier planner counted every lattice block's explored cells anew and built its
+    graph through a COO matrix each step (half of a step's cost); it now keeps the counts as
+    cells become known and builds the CSR graph directly. At every step of an episode the
+    kept counts equal a recount, and the graph equals the COO build, array for array (so the
+    breadth-first search, and the agent's every move, are unchanged)."""
+    from scipy.sparse import csr_matrix
+
+    from activerir.agents.frontier import _lattice_graph
+
+    env = ActiveAcousticSamplingEnv(scenes=tiny_data["test"], profile="tiny",
+                                    tables=tables["test"], time_budget=40, reward=NO_ACOUSTIC)
+    agent = make_agent("frontier", env.config, seed=0)
+    obs, info = env.reset(seed=0)
+    n, b, p = agent.n_lat, agent.block, agent.pad
+    for _ in range(40):
+        obs, _, _, truncated, info = env.step(agent.act(obs, info))
+        m = agent._maps[0]
+        region = m.known[p: p + n * b, p: p + n * b]
+        assert np.array_equal(m.known_blocks, region.reshape(n, b, n, b).sum(axis=(1, 3)))
+        if truncated:
+            break
+    assert m.known_blocks.sum() > 100
+    rng = np.random.default_rng(0)
+    for density in (0.2, 0.6, 0.95):
+        e_ok, n_ok = rng.random((n, n - 1)) < density, rng.random((n - 1, n)) < density
+        idx = np.arange(n * n).reshape(n, n)
+        a = np.concatenate([idx[:, :-1][e_ok], idx[:-1, :][n_ok]])
+        bb = np.concatenate([idx[:, 1:][e_ok], idx[1:, :][n_ok]])
+        ref = csr_matrix((np.ones(2 * len(a)), (np.concatenate([a, bb]), np.concatenate([bb, a]))),
+                         shape=(n * n,) * 2)
+        got = _lattice_graph(e_ok, n_ok)
+        for attr in ("indptr", "indices", "data"):
+            assert np.array_equal(getattr(got, attr), getattr(ref, attr)), attr

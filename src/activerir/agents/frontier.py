@@ -43,6 +43,27 @@ class _EpisodeMap:
     blocked_cells: np.ndarray  # (G, G) bool: occupied dilated by the agent's radius
     visited: set[tuple[int, int]] = field(default_factory=set)  # lattice (col, row)
     blocked: set[tuple[int, int, int]] = field(default_factory=set)  # (col, row, heading)
+    # (n, n) explored cells per lattice block, kept as cells become known (what _lattice
+    # asks of `known` every step; counting it anew cost a third of a step)
+    known_blocks: np.ndarray | None = None
+
+
+def _lattice_graph(e_ok: np.ndarray, n_ok: np.ndarray) -> csr_matrix:
+    """The (n * n, n * n) undirected lattice graph of passable edges east (n, n-1) and north
+    (n-1, n), built as CSR directly: each node's neighbours in increasing index (south, west,
+    east, north), as a COO build's conversion sorts them, so breadth-first search visits
+    them in the same order."""
+    n = e_ok.shape[0]
+    nb = np.zeros((n, n, 4), bool)  # neighbour at index - n, - 1, + 1, + n
+    nb[1:, :, 0] = n_ok
+    nb[:, 1:, 1] = e_ok
+    nb[:, :-1, 2] = e_ok
+    nb[:-1, :, 3] = n_ok
+    nb = nb.reshape(n * n, 4)
+    indptr = np.concatenate([[0], np.cumsum(nb.sum(axis=1))])
+    indices = (np.arange(n * n)[:, None] + np.array([-n, -1, 1, n]))[nb]
+    return csr_matrix((np.ones(len(indices)), indices.astype(np.int32),
+                       indptr.astype(np.int32)), shape=(n * n, n * n))
 
 
 def _pack_bits(grid: np.ndarray) -> np.ndarray:
@@ -118,8 +139,14 @@ class FrontierAgent(Agent):
                                         ("known", "occupied", "blocked_cells"))
             maps.append(_EpisodeMap(known, occupied, blocked,
                 {(int(c), int(r)) for c, r in np.asarray(m["visited"]).reshape(-1, 2)},
-                {(int(c), int(r), int(k)) for c, r, k in np.asarray(m["blocked"]).reshape(-1, 3)}))
+                {(int(c), int(r), int(k)) for c, r, k in np.asarray(m["blocked"]).reshape(-1, 3)},
+                self._count_blocks(known)))
         self._maps = maps
+
+    def _count_blocks(self, known: np.ndarray) -> np.ndarray:
+        """(n, n) explored cells per lattice block of a (G, G) map."""
+        n, b, p = self.n_lat, self.block, self.pad
+        return known[p: p + n * b, p: p + n * b].reshape(n, b, n, b).sum(axis=(1, 3))
 
     def start_batch(self, num_envs: int) -> None:
         self._maps = [self._new_map() for _ in range(num_envs)]
@@ -129,9 +156,9 @@ class FrontierAgent(Agent):
             self._maps[r] = self._new_map()
 
     def _new_map(self) -> _EpisodeMap:
-        g = self.grid
+        g, n = self.grid, self.n_lat
         return _EpisodeMap(np.zeros((g, g), bool), np.zeros((g, g), bool),
-                           np.zeros((g, g), bool))
+                           np.zeros((g, g), bool), known_blocks=np.zeros((n, n), np.int64))
 
     # ------------------------------------------------------------------ acting
     def motions(self, obs: dict[str, np.ndarray], collided: np.ndarray) -> np.ndarray:
@@ -166,7 +193,16 @@ class FrontierAgent(Agent):
         ok = (cols >= 0) & (cols < self.grid) & (rows >= 0) & (rows < self.grid)
         explored = (crop[..., 1] > 0) & ok
         occupied = (crop[..., 0] > 0) & ok
-        m.known[rows[explored], cols[explored]] = True
+        r_e, c_e = rows[explored], cols[explored]
+        new = ~m.known[r_e, c_e]
+        if new.any():  # count each newly known cell once in its lattice block
+            cells = np.unique(r_e[new] * self.grid + c_e[new])
+            br, bc = (cells // self.grid - self.pad) // self.block, \
+                (cells % self.grid - self.pad) // self.block
+            inside = (br >= 0) & (br < self.n_lat) & (bc >= 0) & (bc < self.n_lat)
+            assert m.known_blocks is not None
+            np.add.at(m.known_blocks, (br[inside], bc[inside]), 1)
+        m.known[r_e, c_e] = True
         r_occ, c_occ = rows[occupied], cols[occupied]
         if not len(r_occ):
             return
@@ -209,8 +245,8 @@ class FrontierAgent(Agent):
                 rr = r if dr > 0 else r - 1
                 if 0 <= rr < n - 1 and 0 <= c < n:
                     north[rr, c] = False
-        region = m.known[self.pad: self.pad + n * b, self.pad: self.pad + n * b]
-        known = region.reshape(n, b, n, b).mean(axis=(1, 3))
+        assert m.known_blocks is not None
+        known = m.known_blocks / float(b * b)  # the explored fraction of each block
         return free, east, north, known
 
     def _next_node(self, m: _EpisodeMap, here: tuple[int, int]) -> tuple[int, int] | None:
@@ -222,10 +258,7 @@ class FrontierAgent(Agent):
         idx = np.arange(n * n).reshape(n, n)
         e_ok = east & free[:, :-1] & free[:, 1:]
         n_ok = north & free[:-1, :] & free[1:, :]
-        a = np.concatenate([idx[:, :-1][e_ok], idx[:-1, :][n_ok]])
-        bb = np.concatenate([idx[:, 1:][e_ok], idx[1:, :][n_ok]])
-        graph = csr_matrix((np.ones(2 * len(a)), (np.concatenate([a, bb]),
-                                                  np.concatenate([bb, a]))), shape=(n * n,) * 2)
+        graph = _lattice_graph(e_ok, n_ok)
         start = idx[here[1] + lat, here[0] + lat]
         order, pred = breadth_first_order(graph, start, directed=False,
                                           return_predecessors=True)
