@@ -254,7 +254,7 @@ def policy_run(tiny_root, tmp_path_factory):
 def test_training_writes_checkpoints_config_and_validation(policy_run) -> None:
     args, out, res = policy_run
     assert res["update"] == 2 and not res["stopped_early"]
-    assert [h["update"] for h in res["history"]] == [1, 2]
+    assert [h["update"] for h in res["history"]] == [0, 1, 2]  # 0: the initial policy
     assert all(0 < h["val_final_error"] < 1 and h["val_samples"] <= 3 for h in res["history"])
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["env"]["sample_budget"] == 3 and cfg["reward_model"] == "NearestEchoModel"
@@ -367,7 +367,9 @@ def test_publish_policy_writes_weights_and_a_card(policy_run, tiny_root, tmp_pat
 
     assert set(card["evaluation"]["scores"]) == {"random", agent_label(ckpt)}
     assert "(this policy)" in (tmp_path / "w" / "policy-tiny.card.md").read_text()
-    assert card["compute"]["runs"] == 1 and card["compute"]["steps"] > 0
+    # best.pt may be the initial policy (validated at update 0): its compute is what it holds
+    held = torch.load(ckpt, weights_only=False)["extra"]["totals"]
+    assert card["compute"]["runs"] == 1 and card["compute"]["steps"] == held["steps"]
     assert "total compute:" in (tmp_path / "w" / "policy-tiny.card.md").read_text()
     policy, raw = load_policy(tmp_path / "w" / "policy-tiny.pt")
     assert raw["optimizer"] is None and policy.config.preset == "tiny"

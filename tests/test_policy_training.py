@@ -171,7 +171,8 @@ def test_guided_run_resumed_in_another_process_equals_an_uninterrupted_one(tiny_
     assert all(torch.allclose(a[k], b[k], atol=1e-6) for k in a), \
         max(float((a[k] - b[k]).abs().max()) for k in a)
     one, two = load_curves(full / CURVE_JSON), load_curves(split / CURVE_JSON)
-    assert [r["steps"] for r in one["val"]] == [r["steps"] for r in two["val"]] == [8, 16, 24]
+    # the curve starts at the initial policy (step 0) and goes on across the stop
+    assert [r["steps"] for r in one["val"]] == [r["steps"] for r in two["val"]] == [0, 8, 16, 24]
     np.testing.assert_allclose([r["val_final_error"] for r in one["val"]],
                                [r["val_final_error"] for r in two["val"]], rtol=1e-6)
     assert (split / CURVE_PNG).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

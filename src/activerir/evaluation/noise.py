@@ -32,7 +32,12 @@ from pathlib import Path
 from typing import Any
 
 from activerir.env.config import EnvConfig
-from activerir.evaluation.agents_eval import EvalAgentsArgs, evaluate_agents, paired_stats
+from activerir.evaluation.agents_eval import (
+    EvalAgentsArgs,
+    evaluate_agents,
+    paired_stats,
+    without_episode_curves,
+)
 from activerir.io import write_json_atomic, write_text_atomic
 
 NOISE_FORMAT_VERSION = 1
@@ -94,7 +99,7 @@ def evaluate_noise(a: EvalNoiseArgs, progress: bool = True) -> dict[str, Any]:
         args = replace(base, out=str(out / name), **SETTINGS[name])
         report = evaluate_agents(args, progress=progress)
         out.mkdir(parents=True, exist_ok=True)
-        write_json_atomic(out / f"{name}.json", report)
+        write_json_atomic(out / f"{name}.json", without_episode_curves(report))
         runs[name] = report
     label = next(iter(runs["clean"]["agents"]))
 

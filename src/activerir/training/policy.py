@@ -426,6 +426,12 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
                              explored_area=float(step_infos["explored_area"][i]))
 
     try:
+        if info.is_main and val_env is not None and update == 0 and a.updates > 0:
+            # where the curve starts: the initial (or warm-started) policy on validation
+            best_val = validate()
+            save_slim(best, policy, {"update": 0, "best_val": best_val, "history": history,
+                                     "args": asdict(a), "env": asdict(cfg_env), "run": run_sig,
+                                     "totals": run_totals()})
         while update < a.updates and not run.stop:
             policy.train()
             t_roll = time.monotonic()
