@@ -111,6 +111,8 @@ def evaluate_noise(a: EvalNoiseArgs, progress: bool = True) -> dict[str, Any]:
 
     summary: dict[str, Any] = {"agent": label,
                                "final_error": {n: final(n) for n in runs},
+                               "explored_area": {n: float(runs[n]["agents"][label]
+                                                          ["explored_area_mean"]) for n in runs},
                                "ratio_to_clean": {n: final(n) / final("clean") for n in runs},
                                "cost": {n: cost(n) for n in runs if n != "clean"}}
     if "believed" in runs and "behaviour" in runs:
@@ -136,13 +138,14 @@ def markdown(report: dict[str, Any]) -> str:
     lines = [f"# Pose and actuation noise: {s['agent']}", "",
              "Final STFT L1 (1e-3) over the same seeded episodes; cost: paired mean against "
              "`clean` with its 95% CI (`activerir eval-noise`, `activerir.evaluation.noise`).",
-             "", "| setting | final | / clean | cost | 95% CI |", "|---|---|---|---|---|"]
+             "", "| setting | final | / clean | cost | 95% CI | explored m² |",
+             "|---|---|---|---|---|---|"]
     for name, v in s["final_error"].items():
         c = s["cost"].get(name)
         ci = f"[{c['ci95_low'] * 1e3:+.3f}, {c['ci95_high'] * 1e3:+.3f}]" if c else ""
         mean = f"{c['mean'] * 1e3:+.3f}" if c else ""
         lines.append(f"| {name} | {v * 1e3:.3f} | {s['ratio_to_clean'][name]:.3f} | "
-                     f"{mean} | {ci} |")
+                     f"{mean} | {ci} | {s['explored_area'][name]:.1f} |")
     sh = s.get("shares")
     if sh:
         t = sh["total_cost"]
