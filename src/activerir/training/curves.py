@@ -108,15 +108,20 @@ def plot_curves(records: dict[str, dict[str, Any]], path: str | Path) -> Path:
 RUN_CARD = "RUN.md"
 
 
-def run_card(result: dict[str, Any], args: dict[str, Any], commands: list[str]) -> str:
+def run_card(result: dict[str, Any], args: dict[str, Any], commands: list[str],
+             world_size: int = 1) -> str:
     """A run folder's card (Markdown): what trained it (every run's command line, in order),
     its compute added up over every run that continued it (and the warm starts it stands on),
     and its validation curve's best point."""
     tot = result["totals"]
     lines = [f"# Policy run `{Path(args['out']).name}`: preset {args['preset']}, reward "
              f"{args['reward']}", "",
-             "Resumable: `activerir train-policy ... --resume-from last.pt` with the command "
-             "below continues it exactly (the same data, renderer and number of processes).", "",
+             f"Trained by {world_size} process(es)"
+             + (f" (`torchrun --nproc-per-node {world_size} -m activerir.cli train-policy "
+                "...`)" if world_size > 1 else "")
+             + ". The last command with `--resume` (or `--resume-from last.pt`), launched the "
+             "same way, continues it exactly: the same data, renderer and number of "
+             "processes.", "",
              "## Commands, one per run", ""]
     lines += [f"{i + 1}. `{c}`" for i, c in enumerate(commands)]
     lines += ["", "## Compute", "",

@@ -494,16 +494,17 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
               "totals": ex["totals"], "imitation": imitation_log}
     run.write_result(result)
     if info.is_main:
-        _write_run_card(out, result, asdict(a), earlier_commands)
+        _write_run_card(out, result, asdict(a), earlier_commands, info.world_size)
     return result
 
 
 def _write_run_card(out: Path, result: dict[str, Any], args: dict[str, Any],
-                    earlier: list[str]) -> None:
+                    earlier: list[str], world_size: int = 1) -> None:
     from activerir.io import write_text_atomic
     from activerir.training.curves import RUN_CARD, run_card
 
-    write_text_atomic(out / RUN_CARD, run_card(result, args, [*earlier, train_command(args)]))
+    write_text_atomic(out / RUN_CARD, run_card(result, args, [*earlier, train_command(args)],
+                                               world_size))
 
 
 def save_slim(path: Path, policy: ActiveRIRPolicy, extra: dict[str, Any],
