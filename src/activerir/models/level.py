@@ -89,14 +89,20 @@ class CellGrid:
         """(..., nf, nt) -> (..., F, T), linear between the cells' centres (held beyond the
         outer ones), so that gains bend the decay smoothly instead of in steps. Frames before
         frame band ``first_band`` get 0."""
+        f_w, t_w = self.interp_matrices(first_band)
+        out = f_w @ np.asarray(cells[..., first_band:], np.float32)
+        return out @ t_w.T  # (..., F, T)
+
+    def interp_matrices(self, first_band: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """The two float32 matrices of :meth:`interpolate`: (F, nf) over frequency and
+        (T, nt - first_band) over frames."""
         fc = (np.asarray(self.f_edges[:-1]) + np.asarray(self.f_edges[1:]) - 1) / 2.0
         tc = (np.asarray(self.t_edges[:-1]) + np.asarray(self.t_edges[1:]) - 1) / 2.0
         tc[first_band] = self.t_edges[first_band]  # start at the band's first frame
         f_w = _interp_matrix(fc, self.f_edges[-1])  # (F, nf)
         t_w = _interp_matrix(tc[first_band:], self.t_edges[-1])  # (T, nt - first)
         t_w[: self.t_edges[first_band]] = 0.0
-        out = f_w.astype(np.float32) @ np.asarray(cells[..., first_band:], np.float32)
-        return out @ t_w.T.astype(np.float32)  # (..., F, T)
+        return f_w.astype(np.float32), t_w.astype(np.float32)
 
 
 def _interp_matrix(centres: np.ndarray, n: int) -> np.ndarray:
@@ -387,9 +393,9 @@ class LevelViewErrors:
         self._seen: dict[tuple[Hashable, int], np.ndarray] = {}  # (2K,)
         self._parts: dict[tuple[Hashable, int], tuple[torch.Tensor, ...]] = {}
         grid, first = model.grid, model.net.config.first_band
-        # the gains' interpolation (CellGrid.interpolate) as one (cells, F, T) basis
-        eye = np.eye(grid.shape[0] * grid.shape[1], dtype=np.float32).reshape(-1, *grid.shape)
-        self._basis = torch.as_tensor(grid.interpolate(eye, first))  # (cells, F, T)
+        # the gains' interpolation (CellGrid.interpolate): (F, nf) and (nt - first, T)
+        f_w, t_w = grid.interp_matrices(first)
+        self._f_w, self._t_wt = torch.from_numpy(f_w), torch.from_numpy(t_w.T.copy())
 
     def _add_views(self, ids: list[int]) -> None:
         from activerir.models.sight import horizon_scan
@@ -454,7 +460,10 @@ class LevelViewErrors:
                               np.stack([self._seen[(key, v)] for v in ids], axis=1),
                               sight, queries, grid.levels(base))
         with torch.inference_mode():
-            g = self.model.net(torch.from_numpy(x)).flatten(2)  # (K, 2, cells)
-            gain = torch.einsum("kec,cft->keft", g, self._basis)
-            pred = torch.from_numpy(base) * gain.exp()
-            return (pred - gt).abs_().flatten(1).mean(-1, dtype=torch.float64).numpy()
+            g = self.model.net(torch.from_numpy(x))  # (K, 2, nf, nt)
+            first = self.model.net.config.first_band
+            gain = self._f_w @ g[..., first:] @ self._t_wt  # (K, 2, F, T)
+            pred = torch.from_numpy(base).mul_(gain.exp_())
+            err = pred.sub_(gt).abs_().flatten(1)
+            # summed in float32, divided in float64: as the mean, at a fifth of its cost
+            return (err.sum(-1).double() / err.shape[1]).numpy()
