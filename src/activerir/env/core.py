@@ -404,11 +404,9 @@ class EpisodeBatch:
     def believed_poses(self, row: int) -> np.ndarray:
         """(C, 3) scene-frame poses of episode ``row``'s samples as the agent believes them:
         its pose estimates at the samples, placed from the start pose (which it knows)."""
-        c = int(self.taken[row])
-        start = int(self.start_view[row])
-        xy0 = self.tables.view_xy[start][None].repeat(c, 0)
-        th0 = np.full(c, float(heading_theta(start % 4)))
-        return from_relative(self.context_reading[row, :c], xy0, th0)
+        c, start = int(self.taken[row]), int(self.start_view[row])
+        return from_relative(self.context_reading[row, :c], self.tables.view_xy[start][None]
+                             .repeat(c, 0), np.full(c, float(heading_theta(start % 4))))
 
     def _context_of_views(self, scene_index: int, views: np.ndarray) -> Context:
         """The context of global view ids ``views`` of scene ``scene_index`` (true poses)."""
