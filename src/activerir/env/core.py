@@ -139,10 +139,9 @@ class EpisodeBatch:
         self.last_echo = np.full(b, -1, np.int64)  # view sampled on the previous step
         self.explored = np.zeros(b, np.int64)  # explored cells
         self.pose_err = np.zeros((b, 3))
-        # pose_estimate "lattice": the estimate and the raw reading it was last updated from
+        # pose_estimate "lattice": the estimate, updated by each step's change of raw reading
         self.lattice = cfg.pose_estimate == "lattice"
         self.pose_est = np.zeros((b, 3))
-        self.raw_prev = np.zeros((b, 3))
         self.noise = np.zeros((b, t, 2, 3))
         self.path = np.full((b, t + 1), -1, np.int64)  # views visited, step by step
         self.collided = np.zeros(b, bool)
@@ -192,7 +191,6 @@ class EpisodeBatch:
         self.last_echo[rows] = -1
         self.pose_err[rows] = 0.0
         self.pose_est[rows] = 0.0
-        self.raw_prev[rows] = 0.0
         self.noise[rows] = np.stack([s.noise for s in starts])
         self.path[rows] = -1
         self.path[rows, 0] = view
@@ -234,6 +232,7 @@ class EpisodeBatch:
             self.grid[sampled, tab.view_cell[here[can]]] |= SAMPLED
 
         # 2. move
+        raw_before = self.raw_reading(rows) if self.lattice else None
         view = tab.view_next[here, motion]
         collide = tab.view_collide[here, motion]
         self.view[rows] = view
@@ -244,11 +243,10 @@ class EpisodeBatch:
         if self.noisy:
             self.pose_err[rows] = step_noise(self.pose_err[rows], self.noise[rows, t - 1],
                                              ~collide, motion == 0)
-        if self.lattice:
-            raw = self.raw_reading(rows)
-            est = self.pose_est[rows] + snap_increment(raw - self.raw_prev[rows])
+        if raw_before is not None:
+            est = self.pose_est[rows] + snap_increment(self.raw_reading(rows) - raw_before)
             est[:, 2] = wrap_angle(est[:, 2])
-            self.pose_est[rows], self.raw_prev[rows] = est, raw
+            self.pose_est[rows] = est
 
         # 3. map and visits
         explored_prev = self.explored[rows]

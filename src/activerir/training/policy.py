@@ -216,10 +216,12 @@ def run_policy_episodes(policy: ActiveRIRPolicy, env: Any, model: AcousticModel,
     return out  # type: ignore[return-value]
 
 
-def _load_weights(policy: ActiveRIRPolicy, path: str) -> dict[str, Any]:
-    """``--init-from``: a policy checkpoint's weights into ``policy`` (same architecture);
-    returns the checkpoint's compute totals (empty if it has none)."""
-    other, raw = load_policy(path)
+def _load_weights(policy: ActiveRIRPolicy, path: str,
+                  loaded: tuple[ActiveRIRPolicy, dict[str, Any]]) -> dict[str, Any]:
+    """``--init-from``: the weights of policy checkpoint ``path`` (``loaded``: what
+    :func:`load_policy` read from it) into ``policy`` (same architecture); returns the
+    checkpoint's compute totals (empty if it has none)."""
+    other, raw = loaded
     # the same network: only when it may sample (PolicyConfig.sampling) can differ
     mine, theirs = asdict(replace(policy.config, sampling="policy")), asdict(
         replace(other.config, sampling="policy"))
@@ -293,10 +295,10 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     env.core.defer_acoustic = a.defer_rewards and teacher is None and cfg_env.reward.final == 0
 
     source = None
-    if policy_cfg.features == "frozen" and a.init_from:  # a warm start keeps the encoders
-        # it was trained on (loaded with its weights below)
-        policy_cfg = replace(policy_cfg,
-                             frozen_preset=load_policy(a.init_from)[0].config.frozen_preset)
+    init = load_policy(a.init_from) if a.init_from else None
+    if policy_cfg.features == "frozen" and init is not None:  # a warm start keeps the
+        # encoders it was trained on (loaded with its weights below)
+        policy_cfg = replace(policy_cfg, frozen_preset=init[0].config.frozen_preset)
     elif policy_cfg.features == "frozen":
         source = _frozen_source(model, a.model)
         # the frozen encoders read their inputs as the renderer's preset
@@ -304,7 +306,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     policy = ActiveRIRPolicy(policy_cfg)
     if source is not None:
         policy.load_frozen_encoders(source)
-    warm_totals = _load_weights(policy, a.init_from) if a.init_from else {}
+    warm_totals = _load_weights(policy, a.init_from, init) if init is not None else {}
     policy.train()
     opt = torch.optim.Adam(policy.trainable_parameters(), lr=ppo.lr, eps=ppo.eps)
     run_sig = {"preset": a.preset, "reward": a.reward, "imitate": a.imitate,
