@@ -106,22 +106,28 @@ def test_corrector_starts_as_the_base_and_learns_a_known_gain(scene, tmp_path) -
     assert np.array_equal(LevelCorrectedModel(base, again).predict(ctx, q), model.predict(ctx, q))
 
 
-def test_level_features_read_the_depth_views(scene) -> None:
+@pytest.mark.parametrize("routes", [False, True])
+def test_level_features_read_the_depth_views(scene, routes) -> None:
     """What the context's views saw of a query's path enters the features (and so the gains):
-    blank the depth frames and the sight features change, the acoustic ones do not."""
+    blank the depth frames and the sight features change, the acoustic ones do not; with
+    ``routes``, the route and the shared room's echoes change too."""
     d, mags = scene
     grid = CellGrid.for_profile(d.spec_profile)
     ctx = context_from_indices(d, np.arange(0, 60, 5), mags)
     q = Queries(d.eval_src[:20], d.eval_rcv[:20])
     lv = np.zeros((20, 2, *grid.shape), np.float32)
-    a = level_features(grid, ctx, q, lv)
+    a = level_features(grid, ctx, q, lv, routes=routes)
     blind = context_from_indices(d, np.arange(0, 60, 5), mags)
     blind.depth[:] = 0.0  # every pixel a miss
-    b = level_features(grid, blind, q, lv)
+    b = level_features(grid, blind, q, lv, routes=routes)
     changed = np.flatnonzero(np.abs(a - b).max(0) > 1e-6)
     assert len(changed) > 0
     n_acoustic = lv[0].size + 5 * grid.shape[0] * grid.shape[1] + 4
     assert changed.min() >= n_acoustic  # only the sight block moved
+    if routes:  # the last three: the route, which no longer meets a seen wall
+        assert a.shape[1] == n_acoustic + 2 * (grid.shape[0] * grid.shape[1] + 1) + 4 + 6 + 2 \
+            + grid.shape[0] * grid.shape[1] + 3
+        assert set(range(a.shape[1] - 3, a.shape[1])) & set(changed.tolist())
 
 
 def test_bad_corrector_files_are_refused(tmp_path, scene) -> None:
@@ -138,10 +144,12 @@ def test_bad_corrector_files_are_refused(tmp_path, scene) -> None:
         LevelNet.load(other)
 
 
-def test_corrected_reward_by_view_id_equals_predict(tiny_root) -> None:
+@pytest.mark.parametrize("routes", [False, True])
+def test_corrected_reward_by_view_id_equals_predict(tiny_root, routes) -> None:
     """The corrector's per-view reward path (its features' per-view parts kept per view id)
     gives the errors of ``predict`` on a fresh Context, for contexts that grow, repeat a view
-    or start over, warmed or not; and the gains do change the errors."""
+    or start over, warmed or not; and the gains do change the errors. With ``routes`` (the
+    features of the shared room and the route, level-cpu v2) as without."""
     from activerir.env.config import EnvConfig
     from activerir.env.core import EpisodeBatch
     from activerir.env.environment import load_scenes
@@ -159,9 +167,10 @@ def test_corrected_reward_by_view_id_equals_predict(tiny_root) -> None:
     st = tables.scenes[0]
     probe = EpisodeBatch(tables, cfg, 1, base)._context_of_global_views(np.arange(4))
     q0 = Queries(st.query_src, st.query_rcv)
-    dim = level_features(grid, probe, q0, grid.levels(base.predict(probe, q0))).shape[1]
+    dim = level_features(grid, probe, q0, grid.levels(base.predict(probe, q0)),
+                         routes=routes).shape[1]
     torch.manual_seed(0)
-    net = LevelNet(dim, grid, LevelConfig(hidden=32, first_band=1))
+    net = LevelNet(dim, grid, LevelConfig(hidden=32, first_band=1, routes=routes))
     torch.nn.init.normal_(net.net[-1].weight, std=0.05)  # nonzero gains
     model = LevelCorrectedModel(base, net.eval())
     lazy, warm = (EpisodeBatch(tables, cfg, 1, model) for _ in range(2))

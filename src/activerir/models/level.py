@@ -112,11 +112,14 @@ def _interp_matrix(centres: np.ndarray, n: int) -> np.ndarray:
 
 
 def level_features(grid: CellGrid, context: Context, queries: Queries,
-                   base_levels: np.ndarray) -> np.ndarray:
+                   base_levels: np.ndarray, routes: bool = False) -> np.ndarray:
     """(K, D) float32 features of each query (see the module docstring).
 
-    ``base_levels``: (K, 2, nf, nt) cell levels of the base model's prediction.
+    ``base_levels``: (K, 2, nf, nt) cell levels of the base model's prediction. ``routes``:
+    add the echoes whose views saw both source and receiver, and the route through the space
+    the views saw free (:func:`~activerir.models.freespace.route_features`).
     """
+    from activerir.models.freespace import route_features
     from activerir.models.sight import horizon_scan
 
     echo = echo_cells(grid, context.echo_mag)
@@ -124,7 +127,9 @@ def level_features(grid: CellGrid, context: Context, queries: Queries,
     points = np.concatenate([queries.src[:, :2], queries.rcv[:, :2]])
     seen = _seen_free(context.poses, scan.numpy(), points)  # (2K, C)
     sight = _sight_features(context.poses, scan, queries)
-    return assemble_features(echo, context.poses, seen, sight, queries, base_levels)
+    route = (route_features(context.poses, scan.numpy(), queries.src, queries.rcv)
+             if routes else None)
+    return assemble_features(echo, context.poses, seen, sight, queries, base_levels, route)
 
 
 def echo_cells(grid: CellGrid, echo_mag: np.ndarray) -> np.ndarray:
@@ -133,11 +138,13 @@ def echo_cells(grid: CellGrid, echo_mag: np.ndarray) -> np.ndarray:
 
 
 def assemble_features(echo: np.ndarray, poses: np.ndarray, seen: np.ndarray,
-                      sight: np.ndarray, queries: Queries, base_levels: np.ndarray
-                      ) -> np.ndarray:
+                      sight: np.ndarray, queries: Queries, base_levels: np.ndarray,
+                      route: np.ndarray | None = None) -> np.ndarray:
     """:func:`level_features` from its per-sample parts: the echoes' cell levels ``echo``
     (C, cells, :func:`echo_cells`), the poses (C, 3), which views saw each source and then
-    each receiver free ``seen`` (2K, C, :func:`_seen_free`) and the segment sight (K, 4)."""
+    each receiver free ``seen`` (2K, C, :func:`_seen_free`), the segment sight (K, 4) and,
+    for a corrector with routes, the route features (K, 3): then the echoes whose views saw
+    both source and receiver (the room the two share) are added too."""
     k = len(queries)
     pxy = np.asarray(poses)[:, :2]
     src, rcv = queries.src[:, :2], queries.rcv[:, :2]
@@ -167,6 +174,12 @@ def assemble_features(echo: np.ndarray, poses: np.ndarray, seen: np.ndarray,
     ang = np.arctan2(src[:, 1:2] - rcv[:, 1:2], src[:, 0:1] - rcv[:, 0:1]) - queries.rcv[:, 2:3]
     parts += [dist, np.log(dist + 0.25), 1.0 / (dist + 0.25), np.cos(ang), np.sin(ang),
               np.full((k, 1), np.log(len(echo)))]
+    if route is not None:
+        both = seen[:k] * seen[k:]  # (K, C) views that saw source and receiver free
+        count = both.sum(axis=1, keepdims=True)
+        lam = count / (count + 0.5)
+        shared = lam * (both @ echo) / (count + _EPS) + (1 - lam) * mean
+        parts += [np.log1p(count), (count > 0).astype(np.float32), shared, route]
     return np.concatenate([np.asarray(p, np.float32) for p in parts], axis=1)
 
 
@@ -218,6 +231,7 @@ class LevelConfig:
     max_gain: float = 3.0  # |log gain| is capped here (a factor of 20)
     first_band: int = 2  # frame bands before this one are left to the base (0: correct all)
     seed: int = 0  # initialisation and shuffling
+    routes: bool = False  # features of the shared room and the route (level-cpu v2 on)
 
 
 class LevelNet(nn.Module):
@@ -345,7 +359,8 @@ class LevelCorrectedModel:
 
     def gains(self, context: Context, queries: Queries, base: np.ndarray) -> np.ndarray:
         """(K, 2, nf, nt) log gains for the base prediction ``base``."""
-        x = level_features(self.grid, context, queries, self.grid.levels(base))
+        x = level_features(self.grid, context, queries, self.grid.levels(base),
+                           routes=self.net.config.routes)
         with torch.no_grad():
             return self.net(torch.from_numpy(x)).numpy()
 
@@ -455,10 +470,16 @@ class LevelViewErrors:
         with torch.inference_mode():
             sight = combine_sight(*(torch.stack([p[i] for p in parts], dim=-1)[None]
                                     for i in range(3)))[0].numpy()
-        x = assemble_features(np.stack([self._echo[v] for v in ids]),
-                              np.stack([self._pose[v] for v in ids]),
+        poses = np.stack([self._pose[v] for v in ids])
+        route = None
+        if self.model.net.config.routes:
+            from activerir.models.freespace import route_features
+
+            scan = torch.stack([self._scan[v] for v in ids]).numpy()
+            route = route_features(poses, scan, queries.src, queries.rcv)
+        x = assemble_features(np.stack([self._echo[v] for v in ids]), poses,
                               np.stack([self._seen[(key, v)] for v in ids], axis=1),
-                              sight, queries, grid.levels(base))
+                              sight, queries, grid.levels(base), route)
         with torch.inference_mode():
             g = self.model.net(torch.from_numpy(x))  # (K, 2, nf, nt)
             first = self.model.net.config.first_band

@@ -44,13 +44,14 @@ class FitLevelArgs:
     root: str = "data"  # dataset root
     num_scenes: int | None = None  # only the first N scenes of the fitting split
     val_scenes: int | None = None  # only the first N scenes of the validation split
-    contexts_per_scene: int = 12  # random contexts per fitting scene
+    contexts_per_scene: int = 24  # random contexts per fitting scene
     sizes: tuple[int, ...] = (1, 2, 5, 10, 20, 40, 80, 200)  # context sizes, in turn
     pool_queries: int = 200  # training-pool queries per context (single renders)
     hidden: int = 512  # the MLP's width
     epochs: int = 5  # passes over the examples (more overfit on 24 scenes: 10 and 20 worse)
     first_band: int = 0  # frame bands before this one are left to the base renderer
     clean_early: bool = True  # frame bands before 2 learn from low-noise targets only
+    routes: bool = True  # features of the room source and receiver share, and of the route
     seed: int = 0  # contexts, query subsets, initialisation
     out: str = "runs/level/level.pt"  # the fitted corrector (a JSON report beside it)
     progress: bool = True  # show progress bars
@@ -75,7 +76,7 @@ def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
                     np.concatenate([d.pool_rcv[rows], d.eval_rcv]))
         gt = np.concatenate([pool_lv[rows], eval_lv])
         pred_lv = grid.levels(np.asarray(base.predict(ctx, q), np.float32))
-        xs.append(level_features(grid, ctx, q, pred_lv))
+        xs.append(level_features(grid, ctx, q, pred_lv, routes=a.routes))
         ps.append(pred_lv)
         gs.append(gt)
         m = np.ones_like(gt)
@@ -101,7 +102,8 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
                                          disable=not a.progress))]
     x, pred_lv, gt_lv, mask = (np.concatenate(p) for p in zip(*parts, strict=True))
     t_data = time.perf_counter() - t0
-    cfg = LevelConfig(hidden=a.hidden, epochs=a.epochs, seed=a.seed, first_band=a.first_band)
+    cfg = LevelConfig(hidden=a.hidden, epochs=a.epochs, seed=a.seed, first_band=a.first_band,
+                      routes=a.routes)
     net = fit_level_net(x, pred_lv, gt_lv, mask, grid, cfg, progress=a.progress)
     t_fit = time.perf_counter() - t0 - t_data
     val = load_split(a.val_split, a.profile, a.root, a.val_scenes)
@@ -148,7 +150,7 @@ def write_card(a: FitLevelArgs, report: dict[str, object]) -> None:
     lines = [f"# {out.name}: level corrector over `{a.model}`", "",
              f"- made by: `{card['command']}`", f"- fitted on: {card['fitted_on']}",
              f"- config: hidden {a.hidden}, epochs {a.epochs}, first band {a.first_band}, "
-             f"clean early {a.clean_early}, contexts per scene {a.contexts_per_scene} of sizes "
+             f"clean early {a.clean_early}, routes {a.routes}, contexts per scene {a.contexts_per_scene} of sizes "
              f"{', '.join(map(str, a.sizes))}, {a.pool_queries} pool queries per context",
              f"- validation ({val['scenes']} {a.val_split} scenes): cell-mean STFT L1 "
              f"{1e3 * val['cell_l1_uncorrected']:.3f}e-3 uncorrected -> "
