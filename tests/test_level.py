@@ -149,7 +149,7 @@ def test_corrected_reward_by_view_id_equals_predict(tiny_root, routes) -> None:
     """The corrector's per-view reward path (its features' per-view parts kept per view id)
     gives the errors of ``predict`` on a fresh Context, for contexts that grow, repeat a view
     or start over, warmed or not; and the gains do change the errors. With ``routes`` (the
-    features of the shared room and the route, level-cpu v2) as without."""
+    features of the shared room and the route) and an early head (level-cpu v2) as without."""
     from activerir.env.config import EnvConfig
     from activerir.env.core import EpisodeBatch
     from activerir.env.environment import load_scenes
@@ -170,8 +170,11 @@ def test_corrected_reward_by_view_id_equals_predict(tiny_root, routes) -> None:
     dim = level_features(grid, probe, q0, grid.levels(base.predict(probe, q0)),
                          routes=routes).shape[1]
     torch.manual_seed(0)
-    net = LevelNet(dim, grid, LevelConfig(hidden=32, first_band=1, routes=routes))
+    net = LevelNet(dim, grid, LevelConfig(hidden=32, first_band=1, routes=routes,
+                                          early_frames=4 if routes else 0))
     torch.nn.init.normal_(net.net[-1].weight, std=0.05)  # nonzero gains
+    if routes:  # and the early head's, per bin
+        torch.nn.init.normal_(net.early[-1].weight, std=0.05)
     model = LevelCorrectedModel(base, net.eval())
     lazy, warm = (EpisodeBatch(tables, cfg, 1, model) for _ in range(2))
     assert isinstance(lazy._view_errors, LevelViewErrors)
@@ -194,3 +197,64 @@ def test_corrected_reward_by_view_id_equals_predict(tiny_root, routes) -> None:
     with pytest.raises(ValueError, match="no per-view path"):
         LevelCorrectedModel(MeanEchoModel(spec_profile=base.spec_profile), net).view_errors(
             lambda v: probe)
+
+
+def test_early_head_learns_a_per_bin_gain_of_the_first_frames(scene) -> None:
+    """An early head learns a gain that varies bin by bin in the first frames (below 500 Hz
+    x2, above x0.5), which the cells' four frequency bands cannot express, and leaves the
+    frames after it alone."""
+    from activerir.models.level import EARLY_FRAMES, fit_early_head
+
+    d, mags = scene
+    base = MeanEchoModel(spec_profile=d.spec_profile)
+    grid = CellGrid.for_profile(d.spec_profile)
+    x, pred_lv, _, mask, contexts = _examples(d, mags, base, grid, gain=0.0)
+    q = eval_queries(d)
+    pred = np.concatenate([np.asarray(base.predict(c, q), np.float32) for c in contexts])
+    want = np.where(np.arange(grid.f_edges[-1])[:, None] % 2 == 0, 2.0, 0.5)  # (F, 1)
+    cfg = LevelConfig(epochs=1, batch=32, hidden=32, early_frames=EARLY_FRAMES, early_epochs=80)
+    net = fit_level_net(x, pred_lv, pred_lv, mask, grid, cfg)  # cells: nothing to learn
+    fit_early_head(net, x, pred[..., :EARLY_FRAMES], pred[..., :EARLY_FRAMES] * want)
+    model = LevelCorrectedModel(base, net)
+    ratio = model.predict(contexts[0], q) / base.predict(contexts[0], q)
+    assert np.allclose(ratio[..., :EARLY_FRAMES].mean(axis=(0, 1, 3)), want[:, 0], rtol=0.15)
+    assert np.allclose(ratio[..., EARLY_FRAMES:], 1.0, atol=0.05)
+    with pytest.raises(ValueError, match="no early head"):
+        fit_early_head(fit_level_net(x, pred_lv, pred_lv, mask, grid, LevelConfig(epochs=1)),
+                       x, pred[..., :4], pred[..., :4])
+
+
+def test_fit_level_writes_a_renderer_with_its_card(tiny_root, tmp_path) -> None:
+    """``activerir fit-level`` end to end on the tiny dataset: the corrector (routes and early
+    head) loads as a renderer over the committed FS-RIR, changes its prediction, and its card
+    names the command's config and the validation scores."""
+    import json
+
+    from activerir.models.acoustic import load_renderer
+    from activerir.models.pretrained import default_weights
+    from activerir.training.level import FitLevelArgs, run_fit_level
+
+    out = tmp_path / "level.pt"
+    report = run_fit_level(FitLevelArgs(profile="tiny", root=str(tiny_root), contexts_per_scene=2,
+                                        sizes=(5, 10), pool_queries=20, hidden=16, epochs=2,
+                                        out=str(out), progress=False))
+    val = report["val"]
+    assert {"cell_l1_corrected", "early_l1_uncorrected", "early_l1_corrected"} <= set(val)
+    card = json.loads(out.with_suffix(".card.json").read_text())
+    assert card["args"]["routes"] and card["args"]["early_frames"] == 4
+    assert "early head" in out.with_suffix(".card.md").read_text()
+    d = load_split_tiny(tiny_root)
+    model = load_renderer(out, spec_profile=d.spec_profile)
+    assert model.net.config.routes and model.net.early is not None
+    from activerir.models.acoustic import FSRIRModel
+
+    ctx = context_from_indices(d, np.arange(0, 40, 4))
+    q = eval_queries(d)
+    plain = FSRIRModel.load(default_weights(), spec_profile=d.spec_profile).predict(ctx, q)
+    assert np.abs(model.predict(ctx, q) - plain).max() > 0  # the gains act
+
+
+def load_split_tiny(root):
+    from activerir.data.build import load_split
+
+    return load_split("val", "tiny", root)[0]

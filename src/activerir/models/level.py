@@ -45,6 +45,8 @@ ROOM_KERNEL_M = 3.0
 SIGHT_MAX_DEPTH = 10.0
 _EPS = 1e-6
 LEVEL_FORMAT_VERSION = 2  # 2: the features of the echoes whose views saw the query
+#: frames an early head corrects bin by bin (31 ms: the direct sound, first reflections)
+EARLY_FRAMES = 4
 #: the committed corrector's file name under the weights folder
 LEVEL_WEIGHTS_NAME = "level-cpu.pt"
 
@@ -232,6 +234,8 @@ class LevelConfig:
     first_band: int = 2  # frame bands before this one are left to the base (0: correct all)
     seed: int = 0  # initialisation and shuffling
     routes: bool = False  # features of the shared room and the route (level-cpu v2 on)
+    early_frames: int = 0  # first frames also given a gain per frequency bin (an early head)
+    early_epochs: int = 10  # the early head's passes over the low-noise examples
 
 
 class LevelNet(nn.Module):
@@ -248,6 +252,13 @@ class LevelNet(nn.Module):
                                  nn.Linear(h, 2 * nf * nt))
         nn.init.zeros_(self.net[-1].weight)
         nn.init.zeros_(self.net[-1].bias)
+        self.early: nn.Module | None = None
+        if config.early_frames:  # (2, F, early_frames) gains per bin, on top of the cells'
+            self.early = nn.Sequential(
+                nn.Linear(in_dim, h), nn.SiLU(), nn.Linear(h, h), nn.SiLU(),
+                nn.Linear(h, 2 * grid.f_edges[-1] * config.early_frames))
+            nn.init.zeros_(self.early[-1].weight)
+            nn.init.zeros_(self.early[-1].bias)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, D) -> (B, 2, nf, nt)
         nf, nt = self.grid.shape
@@ -258,6 +269,16 @@ class LevelNet(nn.Module):
             g = torch.cat([torch.zeros_like(g[..., :self.config.first_band]),
                            g[..., self.config.first_band:]], dim=-1)
         return g
+
+    def early_gains(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, D) -> (B, 2, F, early_frames) log gains of the early head, capped as the cells'
+        (all zero for a net without one)."""
+        e = self.config.early_frames
+        if self.early is None:
+            return x.new_zeros(len(x), 2, self.grid.f_edges[-1], e)
+        g = self.early((x - self.mu) / self.sd)
+        g = self.config.max_gain * torch.tanh(g / self.config.max_gain)
+        return g.view(-1, 2, self.grid.f_edges[-1], e)
 
     def save(self, path: str | Path, meta: dict[str, object]) -> Path:
         from activerir.io import atomic_path
@@ -331,7 +352,8 @@ def fit_level_net(x: np.ndarray, pred_lv: np.ndarray, gt_lv: np.ndarray, mask: n
     # a feature constant in the examples (one context size, say) is left unscaled, so that a
     # new value at inference is not blown up by a near-zero spread
     net.sd.copy_(torch.where(sd < 1e-3, torch.ones_like(sd), sd))
-    opt = torch.optim.AdamW(net.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    cells = [p for n, p in net.named_parameters() if not n.startswith("early.")]
+    opt = torch.optim.AdamW(cells, lr=config.lr, weight_decay=config.weight_decay)
     steps = config.epochs * max(1, len(xt) // config.batch)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
     gen = torch.Generator().manual_seed(config.seed)
@@ -349,6 +371,38 @@ def fit_level_net(x: np.ndarray, pred_lv: np.ndarray, gt_lv: np.ndarray, mask: n
     return net.eval()
 
 
+def fit_early_head(net: LevelNet, x: np.ndarray, pred_early: np.ndarray, gt_early: np.ndarray,
+                   progress: bool = False) -> LevelNet:
+    """Fit ``net``'s early head (its cells fitted, left as they are) on features ``x`` (N, D),
+    the prediction with the cells' gains applied ``pred_early`` and the low-noise truth
+    ``gt_early`` (N, 2, F, early_frames), minimising their mean L1 (the metric on those bins)."""
+    if net.early is None:
+        raise ValueError("fit_early_head: the net has no early head (LevelConfig.early_frames 0)")
+    config = net.config
+    torch.manual_seed(config.seed + 1)
+    xt, pt, gt = (torch.as_tensor(a, dtype=torch.float32) for a in (x, pred_early, gt_early))
+    opt = torch.optim.AdamW(net.early.parameters(), lr=config.lr,
+                            weight_decay=config.weight_decay)
+    batch = min(config.batch, len(xt))
+    steps = config.early_epochs * max(1, len(xt) // batch)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    gen = torch.Generator().manual_seed(config.seed + 1)
+    from tqdm import tqdm
+
+    net.train()
+    for _ in tqdm(range(config.early_epochs), desc="fit early head", unit="epoch",
+                  disable=not progress):
+        perm = torch.randperm(len(xt), generator=gen)
+        for i in range(0, len(xt) - batch + 1, batch):
+            b = perm[i:i + batch]
+            loss = (pt[b] * net.early_gains(xt[b]).exp() - gt[b]).abs().mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+    return net.eval()
+
+
 class LevelCorrectedModel:
     """``base`` with its predictions scaled by a :class:`LevelNet`'s gains per query."""
 
@@ -357,17 +411,21 @@ class LevelCorrectedModel:
         self.spec_profile = base.spec_profile
         self.grid = net.grid
 
-    def gains(self, context: Context, queries: Queries, base: np.ndarray) -> np.ndarray:
-        """(K, 2, nf, nt) log gains for the base prediction ``base``."""
+    def gains(self, context: Context, queries: Queries, base: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+        """Log gains for the base prediction ``base``: (K, 2, nf, nt) of the cells and
+        (K, 2, F, early_frames) of the early head, per bin, on top of them."""
         x = level_features(self.grid, context, queries, self.grid.levels(base),
                            routes=self.net.config.routes)
         with torch.no_grad():
-            return self.net(torch.from_numpy(x)).numpy()
+            xt = torch.from_numpy(x)
+            return self.net(xt).numpy(), self.net.early_gains(xt).numpy()
 
     def predict(self, context: Context, queries: Queries) -> np.ndarray:
         base = np.asarray(self.base.predict(context, queries), np.float32)
-        g = self.gains(context, queries, base)
+        g, early = self.gains(context, queries, base)
         gain = self.grid.interpolate(g, self.net.config.first_band)
+        gain[..., :early.shape[-1]] += early
         return (base * np.exp(gain)).astype(np.float32)
 
     def view_errors(self, make_context: Callable[[np.ndarray], Context]) -> LevelViewErrors:
@@ -484,6 +542,8 @@ class LevelViewErrors:
             g = self.model.net(torch.from_numpy(x))  # (K, 2, nf, nt)
             first = self.model.net.config.first_band
             gain = self._f_w @ g[..., first:] @ self._t_wt  # (K, 2, F, T)
+            early = self.model.net.early_gains(torch.from_numpy(x))
+            gain[..., :early.shape[-1]] += early
             pred = torch.from_numpy(base).mul_(gain.exp_())
             err = pred.sub_(gt).abs_().flatten(1)
             # summed in float32, divided in float64: as the mean, at a fifth of its cost

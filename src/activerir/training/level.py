@@ -27,10 +27,21 @@ from activerir.data.scene_data import SceneData
 from activerir.models.level import (
     CellGrid,
     LevelConfig,
+    LevelNet,
     cell_l1,
+    fit_early_head,
     fit_level_net,
     level_features,
 )
+
+
+def with_cell_gains(net: LevelNet, x: np.ndarray, pred_early: np.ndarray) -> np.ndarray:
+    """The base prediction's first frames ``pred_early`` (N, 2, F, E) times the cells' gains
+    for features ``x``, interpolated as :meth:`LevelCorrectedModel.predict` applies them."""
+    with torch.no_grad():
+        g = net(torch.as_tensor(x)).numpy()
+    gain = net.grid.interpolate(g, net.config.first_band)[..., :pred_early.shape[-1]]
+    return (pred_early * np.exp(gain)).astype(np.float32)
 
 
 @dataclass(frozen=True)
@@ -52,6 +63,7 @@ class FitLevelArgs:
     first_band: int = 0  # frame bands before this one are left to the base renderer
     clean_early: bool = True  # frame bands before 2 learn from low-noise targets only
     routes: bool = True  # features of the room source and receiver share, and of the route
+    early_frames: int = 4  # first frames also corrected bin by bin (0: cells only)
     seed: int = 0  # contexts, query subsets, initialisation
     out: str = "runs/level/level.pt"  # the fitted corrector (a JSON report beside it)
     progress: bool = True  # show progress bars
@@ -59,14 +71,17 @@ class FitLevelArgs:
 
 def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
                    a: FitLevelArgs) -> tuple[np.ndarray, ...]:
-    """(x, pred_lv, gt_lv, mask) of one scene: features, the base prediction's and the true cell
-    levels, and which cells count (1) or not (0)."""
+    """(x, pred_lv, gt_lv, mask, clean, pred_early, gt_early) of one scene: features, the
+    base prediction's and the true cell levels, which cells count (1) or not (0), which
+    examples have a low-noise target (the evaluation queries), and for those the base
+    prediction's and the truth's first ``early_frames`` frames, bin by bin."""
     echo_mag = echo_mags(d)
     pool_lv = grid.levels(stft_mag(d.pool_wave.astype(np.float32), d.spec_profile).numpy())
     eval_lv = grid.levels(d.eval_clean.mean)
     rng = np.random.default_rng([a.seed, 17, si])  # not the evaluation's context draws
     n = d.num_nodes * 4
-    xs, ps, gs, ms = [], [], [], []
+    xs, ps, gs, ms, cs, pe, ge = [], [], [], [], [], [], []
+    e = a.early_frames
     for r in range(a.contexts_per_scene):
         size = min(a.sizes[r % len(a.sizes)], n)
         ctx = context_from_indices(d, rng.choice(n, size=size, replace=False), echo_mag)
@@ -75,15 +90,19 @@ def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
         q = Queries(np.concatenate([d.pool_src[rows], d.eval_src]),
                     np.concatenate([d.pool_rcv[rows], d.eval_rcv]))
         gt = np.concatenate([pool_lv[rows], eval_lv])
-        pred_lv = grid.levels(np.asarray(base.predict(ctx, q), np.float32))
+        pred = np.asarray(base.predict(ctx, q), np.float32)
+        pred_lv = grid.levels(pred)
         xs.append(level_features(grid, ctx, q, pred_lv, routes=a.routes))
+        cs.append(np.arange(len(q)) >= len(rows))
+        pe.append(pred[len(rows):, ..., :e])
+        ge.append(d.eval_clean.mean[..., :e].astype(np.float32))
         ps.append(pred_lv)
         gs.append(gt)
         m = np.ones_like(gt)
         if a.clean_early:  # one render's first 31 ms scatter by 13 dB for one pair in ten
             m[: len(rows), ..., :2] = 0.0
         ms.append(m)
-    return tuple(np.concatenate(v) for v in (xs, ps, gs, ms))
+    return tuple(np.concatenate(v) for v in (xs, ps, gs, ms, cs, pe, ge))
 
 
 def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
@@ -100,26 +119,38 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     parts = [scene_examples(d, si, base, grid, a)
              for si, d in enumerate(tqdm(scenes, desc="level examples", unit="scene",
                                          disable=not a.progress))]
-    x, pred_lv, gt_lv, mask = (np.concatenate(p) for p in zip(*parts, strict=True))
+    x, pred_lv, gt_lv, mask, clean, pred_early, gt_early = (
+        np.concatenate(p) for p in zip(*parts, strict=True))
     t_data = time.perf_counter() - t0
     cfg = LevelConfig(hidden=a.hidden, epochs=a.epochs, seed=a.seed, first_band=a.first_band,
-                      routes=a.routes)
+                      routes=a.routes, early_frames=a.early_frames)
     net = fit_level_net(x, pred_lv, gt_lv, mask, grid, cfg, progress=a.progress)
+    if a.early_frames:  # on top of the fitted cells, from the low-noise examples only
+        fit_early_head(net, x[clean], with_cell_gains(net, x[clean], pred_early), gt_early,
+                       progress=a.progress)
     t_fit = time.perf_counter() - t0 - t_data
     val = load_split(a.val_split, a.profile, a.root, a.val_scenes)
-    vx, vp, vg, vm = (torch.as_tensor(np.concatenate(p)) for p in zip(
+    vx, vp, vg, vm, vc, vpe, vge = (np.concatenate(p) for p in zip(
         *[scene_examples(d, 1000 + si, base, grid, a) for si, d in enumerate(val)], strict=True))
+    vx, vp, vg, vm = (torch.as_tensor(v) for v in (vx, vp, vg, vm))
     area = torch.as_tensor(np.outer(np.diff(grid.f_edges), np.diff(grid.t_edges)),
                            dtype=torch.float32)
     with torch.no_grad():
         g = net(vx)
         before = float(cell_l1(torch.zeros_like(g), vp, vg, vm, area).mean())
         after = float(cell_l1(g, vp, vg, vm, area).mean())
+        scores = {"cell_l1_uncorrected": before, "cell_l1_corrected": after}
+        if a.early_frames:  # the first frames' STFT L1, bin by bin, on low-noise targets
+            xc = vx[torch.as_tensor(vc)]
+            cells = torch.as_tensor(with_cell_gains(net, xc.numpy(), vpe))
+            full = cells * net.early_gains(xc).exp()
+            gt = torch.as_tensor(vge)
+            scores.update({f"early_l1_{k}": float((v - gt).abs().mean()) for k, v in (
+                ("uncorrected", torch.as_tensor(vpe)), ("cells", cells), ("corrected", full))})
     report = {
         "args": asdict(a), "scenes": len(scenes), "examples": len(x), "features": x.shape[1],
         "grid": asdict(grid), "seconds": {"examples": t_data, "fit": t_fit},
-        "val": {"scenes": len(val), "examples": len(vx), "cell_l1_uncorrected": before,
-                "cell_l1_corrected": after},
+        "val": {"scenes": len(val), "examples": len(vx), **scores},
     }
     net.save(a.out, {"base": a.model, "split": a.split, "scenes": len(scenes),
                      "report": {k: v for k, v in report.items() if k != "args"}})
@@ -150,11 +181,17 @@ def write_card(a: FitLevelArgs, report: dict[str, object]) -> None:
     lines = [f"# {out.name}: level corrector over `{a.model}`", "",
              f"- made by: `{card['command']}`", f"- fitted on: {card['fitted_on']}",
              f"- config: hidden {a.hidden}, epochs {a.epochs}, first band {a.first_band}, "
-             f"clean early {a.clean_early}, routes {a.routes}, contexts per scene {a.contexts_per_scene} of sizes "
+             f"clean early {a.clean_early}, routes {a.routes}, early frames per bin "
+             f"{a.early_frames}, contexts per scene {a.contexts_per_scene} of sizes "
              f"{', '.join(map(str, a.sizes))}, {a.pool_queries} pool queries per context",
              f"- validation ({val['scenes']} {a.val_split} scenes): cell-mean STFT L1 "
              f"{1e3 * val['cell_l1_uncorrected']:.3f}e-3 uncorrected -> "
-             f"{1e3 * val['cell_l1_corrected']:.3f}e-3 corrected",
+             f"{1e3 * val['cell_l1_corrected']:.3f}e-3 corrected" + (
+                 f"; the first {a.early_frames} frames, bin by bin (low-noise targets): "
+                 f"{1e3 * val['early_l1_uncorrected']:.3f}e-3 uncorrected, "
+                 f"{1e3 * val['early_l1_cells']:.3f} with the cells' gains, "
+                 f"{1e3 * val['early_l1_corrected']:.3f} with the early head"
+                 if "early_l1_corrected" in val else ""),
              f"- compute: {sum(report['seconds'].values()):.0f} s on the CPU"]  # type: ignore
     write_text_atomic(out.with_suffix(".card.md"), "\n".join(lines) + "\n")
 
