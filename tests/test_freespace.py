@@ -69,6 +69,11 @@ def test_unseen_space_costs_more_and_no_route_is_shorter_than_the_straight_line(
     assert np.all(none <= UNSEEN_COST * (1.083 * straight + 2 * RES_M) + 1e-6)
     seen = route_lengths(POSES, _scan(ROOM, POSES), src, rcv)
     assert np.all(seen >= straight) and seen.mean() < none.mean()  # seen free space is cheaper
+    # the way back is as long (the search starts from whichever end repeats more)
+    scan = _scan(SPLIT, POSES)
+    one_src = np.repeat(src[:1], len(rcv), axis=0)
+    np.testing.assert_allclose(route_lengths(POSES, scan, one_src, rcv),
+                               route_lengths(POSES, scan, rcv, one_src))
 
 
 def test_floor_grid_is_free_along_a_ray_and_a_wall_where_it_stops() -> None:

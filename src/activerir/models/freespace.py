@@ -132,8 +132,10 @@ def route_lengths(poses: np.ndarray, scan: np.ndarray, src: np.ndarray, rcv: np.
     flat = state.reshape(-1)  # a source or receiver stands in open space: its cell is no wall
     ends = np.concatenate([cs, cr])
     flat[ends] = np.where(flat[ends] == _WALL, 0, flat[ends])
+    if len(np.unique(cs)) < len(np.unique(cr)):  # the graph is symmetric: start at the fewer
+        cs, cr = cr, cs
     starts, inverse = np.unique(cr, return_inverse=True)
-    dist = dijkstra(_graph(state), indices=starts, directed=False)[inverse, cs]
+    dist = dijkstra(_graph(state), indices=starts, directed=False)[inverse.reshape(-1), cs]
     straight = np.linalg.norm(src - rcv, axis=1)
     dist = np.where(np.isfinite(dist), dist, 3.0 * straight + 5.0)
     return np.maximum(dist, straight)
