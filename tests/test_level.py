@@ -99,11 +99,15 @@ def test_corrector_starts_as_the_base_and_learns_a_known_gain(scene, tmp_path) -
     ratio = model.predict(ctx, q) / base.predict(ctx, q)
     assert np.allclose(ratio[..., 4:], np.exp(0.7), rtol=0.1)  # frames from 31 ms: scaled
     assert np.allclose(ratio[..., :4], 1.0, atol=0.1)  # the first 31 ms: left alone
+    unrounded = model.predict(ctx, q)
     path = net.save(tmp_path / "level.pt", {"base": "fsrir"})
     assert is_level(path)
     again, meta = LevelNet.load(path)
     assert meta == {"base": "fsrir"}
-    assert np.array_equal(LevelCorrectedModel(base, again).predict(ctx, q), model.predict(ctx, q))
+    # the file holds the weights in half precision: the net rounded to it predicts exactly so
+    assert np.array_equal(LevelCorrectedModel(base, again).predict(ctx, q),
+                          LevelCorrectedModel(base, net.round_weights()).predict(ctx, q))
+    assert np.allclose(LevelCorrectedModel(base, again).predict(ctx, q), unrounded, rtol=1e-2)
 
 
 @pytest.mark.parametrize("routes", [False, True])

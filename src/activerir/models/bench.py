@@ -124,8 +124,11 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
         )
 
         grid = CellGrid.for_profile(cfg.spec_profile)
-        dim = level_features(grid, ctx, queries, grid.levels(adapter.predict(ctx, queries)))
-        level = LevelCorrectedModel(adapter, LevelNet(dim.shape[1], grid, LevelConfig()))
+        # routes and an early head, as level-cpu v2
+        dim = level_features(grid, ctx, queries, grid.levels(adapter.predict(ctx, queries)),
+                             routes=True)
+        level = LevelCorrectedModel(adapter, LevelNet(dim.shape[1], grid,
+                                                      LevelConfig(routes=True, early_frames=4)))
         cold_level = _timed(lambda: level.predict(ctx, queries), reps,
                             setup=adapter.clear_cache)
         # and the reward's per-view path through it (LevelViewErrors)

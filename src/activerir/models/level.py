@@ -283,9 +283,13 @@ class LevelNet(nn.Module):
     def save(self, path: str | Path, meta: dict[str, object]) -> Path:
         from activerir.io import atomic_path
 
+        # the weight matrices in half precision (half the file; :meth:`round_weights` first
+        # makes the net in memory the one the file holds), the biases and scalers in full
+        state = {k: v.half() if k.endswith(".weight") else v
+                 for k, v in self.state_dict().items()}
         payload = {"format_version": LEVEL_FORMAT_VERSION, "kind": "level-corrector",
                    "in_dim": self.in_dim, "grid": asdict(self.grid),
-                   "config": asdict(self.config), "state": self.state_dict(), "meta": meta}
+                   "config": asdict(self.config), "state": state, "meta": meta}
         with atomic_path(path, suffix=".pt") as tmp:
             torch.save(payload, tmp)
         return Path(path)
@@ -301,8 +305,17 @@ class LevelNet(nn.Module):
         g = p["grid"]
         net = cls(p["in_dim"], CellGrid(tuple(g["t_edges"]), tuple(g["f_edges"])),
                   LevelConfig(**p["config"]))
-        net.load_state_dict(p["state"])
+        net.load_state_dict({k: v.float() if v.is_floating_point() else v
+                             for k, v in p["state"].items()})
         return net.eval(), p["meta"]
+
+    def round_weights(self) -> LevelNet:
+        """Round the weight matrices to half precision, as :meth:`save` stores them."""
+        with torch.no_grad():
+            for name, v in self.named_parameters():
+                if name.endswith(".weight"):
+                    v.copy_(v.half().float())
+        return self
 
 
 def default_level() -> Path | None:

@@ -128,6 +128,7 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     if a.early_frames:  # on top of the fitted cells, from the low-noise examples only
         fit_early_head(net, x[clean], with_cell_gains(net, x[clean], pred_early), gt_early,
                        progress=a.progress)
+    net.round_weights()  # scored as saved
     t_fit = time.perf_counter() - t0 - t_data
     val = load_split(a.val_split, a.profile, a.root, a.val_scenes)
     vx, vp, vg, vm, vc, vpe, vge = (np.concatenate(p) for p in zip(
