@@ -45,8 +45,9 @@ def test_a_longer_decay_in_the_echoes_lengthens_the_predicted_tail(setup) -> Non
     a, b = model.predict(ctx, q), model.predict(live, q)
     tail_a = a[..., 16:].sum(axis=(1, 2, 3)) / a[..., 4:8].sum(axis=(1, 2, 3))
     tail_b = b[..., 16:].sum(axis=(1, 2, 3)) / b[..., 4:8].sum(axis=(1, 2, 3))
-    # the tail against the early field rises: a median of 1.77 with the committed weights (the
-    # FS-RIR alone: 1.26, so the level corrector reads the echoes' decay)
+    # the tail against the early field rises: a median of 1.97 with the committed weights
+    # (level-cpu v1: 1.77; the FS-RIR alone: 1.26, so the level corrector reads the echoes'
+    # decay)
     assert np.median(tail_b / tail_a) > 1.2
 
 
@@ -68,7 +69,8 @@ def test_a_query_behind_a_wall_loses_its_direct_path(setup) -> None:
     gaps = [early[seen & (abs(dist - c) < 0.5)].mean() - early[~seen & (abs(dist - c) < 0.5)].mean()
             for c in (2.0, 3.0, 4.0)
             if (seen & (abs(dist - c) < 0.5)).any() and (~seen & (abs(dist - c) < 0.5)).any()]
-    # the committed weights: 5.0, 4.0 and 3.0 (log energy) at 2, 3 and 4 m
+    # the committed weights: 3.8, 3.2 and 2.6 (log energy) at 2, 3 and 4 m (level-cpu v1:
+    # 5.0, 4.0 and 3.0)
     assert gaps and min(gaps) > 1.0
 
 

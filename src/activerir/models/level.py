@@ -13,7 +13,15 @@ gains from what the context says, with nothing privileged:
   with the distances that tell how far those measurements are, and weighted over the echoes
   whose views saw the source or receiver free (echoes taken in its room);
 - the source-receiver geometry: distance and the direction of the source in the listener's
-  frame (which ear faces it).
+  frame (which ear faces it);
+- with ``routes`` (level-cpu v2 on): the echoes whose views saw both source and receiver free
+  (the room the two share, when they share one), and the route sound takes between them
+  through the space the views saw free (:mod:`activerir.models.freespace`: how far round a
+  wall the late field has to go).
+
+An early head (``early_frames``, level-cpu v2 on) adds a gain per frequency bin over the first
+31 ms, where the direct sound and the first reflections make the spectrum finer than four
+bands; it is fitted after the cells, on the low-noise targets only.
 
 A small MLP (:class:`LevelNet`) maps these to the log ratio of the true cell level to the
 predicted one; :class:`LevelCorrectedModel` multiplies the base prediction by the predicted
