@@ -202,14 +202,28 @@ def test_predicted_energy_map_follows_the_engines(explored_full: Path, tmp_path:
     d = np.linalg.norm(np.array(summary["node_xy"]) - [3.5, 1.5], axis=1)
     assert np.corrcoef(d, pred)[0, 1] < -0.5 and np.corrcoef(d, eng)[0, 1] < -0.5
     # Acceptance 3, over every node of the graph as the source: a single map's r is too close to
-    # 0.8 for some sources to bound each one, so the bounds are on the median map and on three
-    # quarters of the maps at 0.75. Measured over 22 independent draws of all 19 maps: median
-    # 0.886 to 0.909 (bound 0.8, 0.086 below the lowest), every map at 0.75 or more in all 22
-    # (bound: three quarters of them).
+    # 0.9 for some sources to bound each one, so the bounds are on the median map and on three
+    # quarters of the maps at 0.85. Measured with level-cpu v2 over 2 independent draws of all
+    # 19 maps: median 0.953 and 0.959, every map at 0.869 or more (level-cpu v1, 22 draws:
+    # median 0.886 to 0.909, every map at 0.75 or more).
     every = summary["every_source"]
     assert every["sources"] == every["scored"] == 19, every
-    assert every["median"] >= 0.8, every
-    assert np.mean(np.array(every["r"]) >= 0.75) >= 0.75, every
+    assert every["median"] >= 0.9, every
+    assert np.mean(np.array(every["r"]) >= 0.85) >= 0.75, every
+
+
+def test_the_demos_energy_map_follows_the_engine_within_6_db(room) -> None:
+    """``make demo``'s map (this context: the committed policy's 10 samples; the source at the
+    node nearest the samples' centre): Pearson r 0.95 and every node within 4.9 dB of the
+    engine's with level-cpu v2 (level-cpu v1: r 0.91, and about 17 dB low in the room sampled
+    twice with the FS-RIR alone)."""
+    from activerir.product.acoustic_map import compute_map
+
+    centre = room.context.poses[:, :2].mean(axis=0)
+    source = room.nodes[int(np.argmin(np.linalg.norm(room.nodes - centre, axis=1)))]
+    summary = compute_map(room, source, "energy").summary()
+    assert summary["pearson_r"] >= 0.9, summary
+    assert summary["max_abs_error"] <= 6.0, summary
 
 
 def test_waveform_metric_map_is_finite_where_measurable(room) -> None:

@@ -132,4 +132,5 @@ def _product(root: str | Path, out: Path, src: np.ndarray, rcv: np.ndarray) -> d
     return {"context": str(out / "room.acx"), "picture": str(picture_path(out / "room.acx")),
             "samples": len(explored.context), **wav,
             "map": str(plot_map(room, amap, out / "map.png")), "map_source": source.tolist(),
-            "map_pearson_r": round(float(amap.pearson_r or float("nan")), 3)}
+            "map_pearson_r": round(float(amap.pearson_r or float("nan")), 3),
+            "map_max_abs_error_db": round(float(amap.summary().get("max_abs_error", np.nan)), 2)}

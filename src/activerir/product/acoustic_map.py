@@ -86,6 +86,7 @@ class AcousticMap:
         if self.engine is not None:
             err = np.abs(self.predicted - self.engine)
             out["mean_abs_error"] = float(np.nanmean(err))
+            out["max_abs_error"] = float(np.nanmax(err))
         return out
 
 
