@@ -15,26 +15,12 @@ from activerir.models.freespace import (
     route_lengths,
 )
 from activerir.models.sight import horizon_scan
-from activerir.scenes.materials import label_index
-from activerir.scenes.scene import Scene, box_faces, shoebox
+from activerir.scenes.scene import Scene, shoebox, with_box
 from activerir.vision.camera import CameraConfig, RGBDCamera
-
-
-def _with_wall(room: Scene, lo: tuple[float, float, float], hi: tuple[float, float, float]
-               ) -> Scene:
-    v, f = box_faces(np.array(lo), np.array(hi))
-    return Scene(name="room+wall", vertices=np.concatenate([room.vertices, v]),
-                 faces=np.concatenate([room.faces, f + len(room.vertices)]),
-                 face_label=np.concatenate([room.face_label,
-                                            np.full(len(f), label_index("wall"))]),
-                 face_material=np.concatenate([room.face_material,
-                                               np.full(len(f), room.face_material[0])]),
-                 materials=room.materials)
-
 
 #: an 8 x 4 m room; the wall splits it at x = 4 and leaves a 1 m door at y > 3
 ROOM = shoebox((8.0, 4.0, 3.0))
-SPLIT = _with_wall(ROOM, (3.9, 0.0, 0.0), (4.1, 3.0, 3.0))
+SPLIT = with_box(ROOM, (3.9, 0.0, 0.0), (4.1, 3.0, 3.0))
 #: views from both halves, looking along the room and at the wall
 POSES = np.array([[1.0, 1.0, 0.0], [1.0, 3.0, 0.0], [1.0, 2.0, 0.5], [7.0, 1.0, np.pi],
                   [7.0, 3.0, np.pi], [7.0, 2.0, np.pi - 0.5], [3.0, 3.5, 0.0]])

@@ -19,8 +19,7 @@ from activerir.models.level import (
     is_level,
     level_features,
 )
-from activerir.scenes.materials import label_index
-from activerir.scenes.scene import Scene, box_faces, shoebox
+from activerir.scenes.scene import shoebox, with_box
 
 
 @pytest.fixture(scope="module")
@@ -52,14 +51,7 @@ def test_band_shares_add_up_to_the_stft_l1() -> None:
 
 def test_in_sight_is_blocked_by_a_wall_and_not_by_the_room() -> None:
     room = shoebox((6.0, 4.0, 3.0))
-    v, f = box_faces(np.array([2.9, 0.0, 0.0]), np.array([3.1, 3.0, 3.0]))  # a wall, door at y>3
-    wall = Scene(name="room+wall", vertices=np.concatenate([room.vertices, v]),
-                 faces=np.concatenate([room.faces, f + len(room.vertices)]),
-                 face_label=np.concatenate([room.face_label,
-                                            np.full(len(f), label_index("wall"))]),
-                 face_material=np.concatenate([room.face_material,
-                                               np.full(len(f), room.face_material[0])]),
-                 materials=room.materials)
+    wall = with_box(room, (2.9, 0.0, 0.0), (3.1, 3.0, 3.0))  # a wall, the door at y > 3
     src = np.array([[1.0, 1.0], [1.0, 1.0], [1.0, 3.5], [4.0, 2.0]])
     rcv = np.array([[5.0, 1.0], [1.0, 2.5], [5.0, 3.5], [4.0, 2.0]])
     # across the wall; same side; through the door gap; the same point

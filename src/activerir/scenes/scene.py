@@ -474,3 +474,22 @@ def shoebox(
     return Scene(name=name or f"shoebox-{lx:g}x{ly:g}x{lz:g}", vertices=v, faces=f,
                  face_label=labels, face_material=midx, materials=mats, kind="shoebox",
                  ceiling_height=lz, rooms=(Room("room", ((0.0, 0.0, lx, ly),)),))
+
+
+def with_box(scene: Scene, lo: tuple[float, float, float], hi: tuple[float, float, float],
+             label: str = "wall") -> Scene:
+    """A copy of ``scene`` with a solid axis-aligned box added (a partition, a pillar): its
+    faces labelled ``label`` and made of the material of the scene's first face so labelled
+    (else of its first face)."""
+    v, f = box_faces(np.asarray(lo, np.float64), np.asarray(hi, np.float64))
+    lab = label_index(label)
+    same = np.flatnonzero(scene.face_label == lab)
+    mat = scene.face_material[same[0] if len(same) else 0]
+    return Scene(name=f"{scene.name}+{label}", vertices=np.concatenate([scene.vertices, v]),
+                 faces=np.concatenate([scene.faces, f + len(scene.vertices)]),
+                 face_label=np.concatenate([scene.face_label,
+                                            np.full(len(f), lab, scene.face_label.dtype)]),
+                 face_material=np.concatenate([scene.face_material,
+                                               np.full(len(f), mat,
+                                                       scene.face_material.dtype)]),
+                 materials=scene.materials)
