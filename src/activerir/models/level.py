@@ -560,10 +560,11 @@ class LevelViewErrors:
                               np.stack([self._seen[(key, v)] for v in ids], axis=1),
                               sight, queries, grid.levels(base), route)
         with torch.inference_mode():
-            g = self.model.net(torch.from_numpy(x))  # (K, 2, nf, nt)
+            xt = torch.from_numpy(x)
+            g = self.model.net(xt)  # (K, 2, nf, nt)
             first = self.model.net.config.first_band
             gain = self._f_w @ g[..., first:] @ self._t_wt  # (K, 2, F, T)
-            early = self.model.net.early_gains(torch.from_numpy(x))
+            early = self.model.net.early_gains(xt)
             gain[..., :early.shape[-1]] += early
             pred = torch.from_numpy(base).mul_(gain.exp_())
             err = pred.sub_(gt).abs_().flatten(1)

@@ -82,6 +82,7 @@ def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
     n = d.num_nodes * 4
     xs, ps, gs, ms, cs, pe, ge = [], [], [], [], [], [], []
     e = a.early_frames
+    eval_early = d.eval_clean.mean[..., :e].astype(np.float32)  # the same in every context
     for r in range(a.contexts_per_scene):
         size = min(a.sizes[r % len(a.sizes)], n)
         ctx = context_from_indices(d, rng.choice(n, size=size, replace=False), echo_mag)
@@ -95,7 +96,7 @@ def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
         xs.append(level_features(grid, ctx, q, pred_lv, routes=a.routes))
         cs.append(np.arange(len(q)) >= len(rows))
         pe.append(pred[len(rows):, ..., :e])
-        ge.append(d.eval_clean.mean[..., :e].astype(np.float32))
+        ge.append(eval_early)
         ps.append(pred_lv)
         gs.append(gt)
         m = np.ones_like(gt)
