@@ -22,7 +22,7 @@ class RolloutArgs:
     time_budget: int = EnvConfig.time_budget  # T, steps per episode
     sample_budget: int = EnvConfig.sample_budget  # N, echo samples per episode
     pictures: bool = True  # write a PNG per episode
-    model: str = "nearest"  # reward/final-error model: nearest, default (committed FS-RIR), .pt
+    model: str = "nearest"  # reward/final-error model: nearest, default (level-cpu), .pt
 
 
 def cmd_rollout(a: RolloutArgs) -> int:

@@ -39,7 +39,7 @@ class EvalAgentsArgs:
     agents: str = "all"  # baselines (all: every one), policy .pt files, oracle; comma-separated
     split: str = "test"  # split whose scenes the episodes run on
     episodes_per_scene: int = 4  # seeded episodes per scene
-    model: str = "default"  # renderer: default (committed FS-RIR), nearest, or a .pt
+    model: str = "default"  # renderer: default (committed level-cpu), nearest, or a .pt
     profile: str = "cpu"  # dataset profile
     root: str = "data"  # dataset root
     time_budget: int = EnvConfig.time_budget  # T

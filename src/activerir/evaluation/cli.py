@@ -30,7 +30,7 @@ from activerir.io import write_json_atomic
 class EvalRendererArgs:
     """activerir eval-renderer"""
 
-    model: str = "nearest"  # .pt, default (committed FS-RIR), nearest, mean, naf-context, naf-dense
+    model: str = "nearest"  # .pt, default (level-cpu), nearest, mean, naf-context, naf-dense
     compare: tuple[str, ...] = ()  # more models evaluated in the same run (same syntax)
     split: str = "test"  # split to evaluate on
     profile: str = "cpu"  # dataset profile

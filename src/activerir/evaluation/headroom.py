@@ -50,7 +50,7 @@ HEADROOM_FORMAT_VERSION = 1
 class HeadroomArgs:
     """activerir eval-headroom"""
 
-    model: str = "default"  # renderer: default (committed FS-RIR) or an FS-RIR .pt
+    model: str = "default"  # renderer: default (committed level-cpu) or a .pt
     split: str = "test"  # split to measure on
     profile: str = "cpu"  # dataset profile
     root: str = "data"  # dataset root

@@ -62,7 +62,7 @@ class ReproduceArgs:
     root: str = "data"  # dataset root
     profile: str = "cpu"  # dataset profile (quick: tiny)
     split: str = "test"  # split the episodes run on
-    model: str = "default"  # renderer: default (committed FS-RIR), nearest, or a .pt
+    model: str = "default"  # renderer: default (committed level-cpu), nearest, or a .pt
     episodes_per_scene: int = 8  # seeded episodes per scene and agent (Table I and II)
     time_budget: int = EnvConfig.time_budget  # T (quick: 40)
     sample_budget: int = EnvConfig.sample_budget  # N (quick: 5)

@@ -117,7 +117,7 @@ def bench_policy(preset: str = "fast", num_envs: int = 8, steps: int = 0, thread
     """Speeds of policy training (see the module docstring); ``steps`` 0: one episode;
     ``defer_rewards``: the acoustic rewards batched at the rollout's end, as train-policy's
     ``--defer-rewards``; ``reward_queries``: K of the acoustic reward; ``reward_weights``:
-    the reward renderer (``default``: the committed FS-RIR; a frozen-features policy then
+    the reward renderer (``default``: the committed renderer; a frozen-features policy then
     reads that renderer's encoders, of its preset); ``procs``: DD-PPO processes (as
     ``torchrun --nproc_per_node procs activerir train-policy``), ``num_envs`` environments
     and ``threads // procs`` torch threads each, their gradients averaged by gloo."""

@@ -1,7 +1,9 @@
 """``activerir train-policy``: train the ActiveRIR sampling policy with (DD-)PPO (Sec. IV-A).
 
 The reward is the environment's audio-visual reward with the renderer frozen (``--model``:
-the committed FS-RIR by default, as in the paper; ``nearest`` for the fast nearest-echo model).
+the committed renderer by default, level-cpu, the paper's FS-RIR with a level corrector;
+``fsrir`` for the committed FS-RIR alone, as in the paper; ``nearest`` for the nearest-echo
+model).
 The paper's reward ablations (Table II) are named reward configs (``--reward``):
 
 - ``activerir``: lA rA + lV rV + lN rN (the paper's);
@@ -101,7 +103,7 @@ class TrainPolicyArgs:
 
     preset: str = "cpu"  # cpu, paper, fast, fast-guided (beyond the paper), tiny(-fast, -guided)
     reward: str = "activerir"  # reward (Table II names: see the module docstring)
-    model: str = "default"  # reward renderer: default (committed FS-RIR), nearest, or a .pt
+    model: str = "default"  # reward renderer: default (committed level-cpu), nearest, or a .pt
     reference_error: float | None = None  # rescale rA by 8e-3 / this (see RewardConfig)
     profile: str = "cpu"  # dataset profile: tiny, cpu or paper
     root: str = "data"  # dataset root
