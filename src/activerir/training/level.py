@@ -64,6 +64,7 @@ class FitLevelArgs:
     clean_early: bool = True  # frame bands before 2 learn from low-noise targets only
     routes: bool = True  # features of the room source and receiver share, and of the route
     early_frames: int = 4  # first frames also corrected bin by bin (0: cells only)
+    max_gain: float = 3.0  # |log gain| cap of the cells and of the early head (3: a factor 20)
     seed: int = 0  # contexts, query subsets, initialisation
     out: str = "runs/level/level.pt"  # the fitted corrector (a JSON report beside it)
     progress: bool = True  # show progress bars
@@ -112,6 +113,8 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     from activerir.data.build import load_split
     from activerir.models.acoustic import acoustic_model_from_spec
 
+    if not (a.max_gain > 0 and np.isfinite(a.max_gain)):
+        raise ValueError(f"--max-gain {a.max_gain}: expected a positive number")
     t0 = time.perf_counter()
     scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
     prof = scenes[0].spec_profile
@@ -124,7 +127,7 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
         np.concatenate(p) for p in zip(*parts, strict=True))
     t_data = time.perf_counter() - t0
     cfg = LevelConfig(hidden=a.hidden, epochs=a.epochs, seed=a.seed, first_band=a.first_band,
-                      routes=a.routes, early_frames=a.early_frames)
+                      routes=a.routes, early_frames=a.early_frames, max_gain=a.max_gain)
     net = fit_level_net(x, pred_lv, gt_lv, mask, grid, cfg, progress=a.progress)
     if a.early_frames:  # on top of the fitted cells, from the low-noise examples only
         fit_early_head(net, x[clean], with_cell_gains(net, x[clean], pred_early), gt_early,
@@ -184,7 +187,8 @@ def write_card(a: FitLevelArgs, report: dict[str, object]) -> None:
              f"- made by: `{card['command']}`", f"- fitted on: {card['fitted_on']}",
              f"- config: hidden {a.hidden}, epochs {a.epochs}, first band {a.first_band}, "
              f"clean early {a.clean_early}, routes {a.routes}, early frames per bin "
-             f"{a.early_frames}, contexts per scene {a.contexts_per_scene} of sizes "
+             f"{a.early_frames}, max log gain {a.max_gain:g}, contexts per scene "
+             f"{a.contexts_per_scene} of sizes "
              f"{', '.join(map(str, a.sizes))}, {a.pool_queries} pool queries per context",
              f"- validation ({val['scenes']} {a.val_split} scenes): cell-mean STFT L1 "
              f"{1e3 * val['cell_l1_uncorrected']:.3f}e-3 uncorrected -> "
