@@ -86,3 +86,48 @@ def test_bad_profile_and_split_names():
         get_data_profile("huge")
     with pytest.raises(ValueError, match="unknown split"):
         get_data_profile("tiny").scenes_in("holdout")
+
+
+def test_a_mirrored_scene_is_the_mirror_images_views_and_mirrors_back(tiny_data, tiny_root):
+    """SceneData.mirrored: its depth views are what the camera sees in the mirror-image mesh
+    at the mirrored poses (the flip and the heading permutation agree with the ray caster),
+    the route through the views is unchanged, and mirroring twice gives the scene back."""
+    import dataclasses
+
+    import torch
+
+    from activerir.data.scene_data import SceneData
+    from activerir.models.freespace import route_lengths
+    from activerir.models.sight import horizon_scan
+    from activerir.scenes.scene import Scene
+    from activerir.vision.camera import CameraConfig, RGBDCamera
+
+    d = tiny_data["val"][0]
+    m = d.mirrored()
+    back = m.mirrored()
+    for name in SceneData.ARRAYS:  # headings to rounding
+        assert np.allclose(getattr(back, name), getattr(d, name), rtol=0, atol=1e-9), name
+    assert not np.array_equal(m.echo, d.echo) and not np.array_equal(m.nodes, d.nodes)
+    # the camera in the mirror-image mesh (x negated, winding reversed) sees the mirrored views
+    scene = Scene.load(tiny_root / "tiny" / "scenes" / f"{d.scene_id}.npz")
+    v = scene.vertices.copy()
+    v[:, 0] = -v[:, 0]
+    cam = RGBDCamera(dataclasses.replace(scene, vertices=v, faces=scene.faces[:, ::-1].copy()),
+                     CameraConfig(size=d.image_size))
+    views = np.arange(0, d.num_nodes * 4, max(1, d.num_nodes * 4 // 12))
+    depth = cam.depth_batch(m.echo_poses[views])
+    want = m.depth.reshape(-1, *m.depth.shape[2:])[views].astype(np.float32)
+    close = np.abs(depth - want) < 0.02 + 0.01 * want
+    assert close.mean() > 0.99, close.mean()
+    # a wrong flip or permutation is far off: the unflipped views of the same headings
+    wrong = d.depth.reshape(-1, *d.depth.shape[2:])[views].astype(np.float32)
+    assert (np.abs(depth - wrong) < 0.02 + 0.01 * wrong).mean() < 0.9
+    # routes through what the views saw do not change under the mirror (to the grid's cell)
+    idx = np.arange(0, d.num_nodes * 4, 3)
+
+    def routes(s: SceneData) -> np.ndarray:
+        scan = horizon_scan(torch.as_tensor(s.depth.reshape(-1, *s.depth.shape[2:])[idx],
+                                            dtype=torch.float32), 10.0).numpy()
+        return route_lengths(s.echo_poses[idx], scan, s.eval_src, s.eval_rcv)
+
+    assert np.abs(routes(m) - routes(d)).max() < 0.75

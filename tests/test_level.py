@@ -236,7 +236,13 @@ def test_fit_level_writes_a_renderer_with_its_card(tiny_root, tmp_path) -> None:
             run_fit_level(FitLevelArgs(root=str(tmp_path / "none"), max_gain=bad))
     report = run_fit_level(FitLevelArgs(profile="tiny", root=str(tiny_root), contexts_per_scene=2,
                                         sizes=(5, 10), pool_queries=20, hidden=16, epochs=2,
-                                        max_gain=5.0, out=str(out), progress=False))
+                                        max_gain=5.0, mirror=True, out=str(out),
+                                        progress=False))
+    from activerir.data.build import load_split
+
+    train = load_split("train", "tiny", tiny_root)  # each scene and its mirror image
+    assert report["examples"] == sum(2 * 2 * (min(20, len(d.pool_src)) + len(d.eval_src))
+                                     for d in train)
     val = report["val"]
     assert {"cell_l1_corrected", "early_l1_uncorrected", "early_l1_corrected"} <= set(val)
     card = json.loads(out.with_suffix(".card.json").read_text())
@@ -245,8 +251,9 @@ def test_fit_level_writes_a_renderer_with_its_card(tiny_root, tmp_path) -> None:
     d = load_split_tiny(tiny_root)
     model = load_renderer(out, spec_profile=d.spec_profile)
     assert model.net.config.routes and model.net.early is not None
-    assert model.net.config.max_gain == 5.0 and "max log gain 5" in \
-        out.with_suffix(".card.md").read_text()
+    card_md = out.with_suffix(".card.md").read_text()
+    assert model.net.config.max_gain == 5.0 and "max log gain 5" in card_md
+    assert "mirror image" in card_md
     from activerir.models.acoustic import FSRIRModel
 
     ctx = context_from_indices(d, np.arange(0, 40, 4))

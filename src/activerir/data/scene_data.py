@@ -19,6 +19,9 @@ from activerir.acoustics.clean import CleanMagnitudes
 from activerir.acoustics.spectrogram import SpecProfile, get_profile
 from activerir.io import load_archive
 
+#: heading index k of a pose (theta = k pi / 2) -> the index of its mirror image (pi - theta)
+MIRROR_HEADING = (2, 1, 0, 3)
+
 DATA_FORMAT_VERSION = 2  # 2: the evaluation queries' low-noise ground truth (eval_mag_a/b)
 DATA_KIND = "activerir-scene-data"
 
@@ -105,6 +108,32 @@ class SceneData:
             raise ValueError(f"{self.scene_id}: no navigation node at {tuple(np.round(xy, 3))}"
                              f" (nearest {tuple(self.nodes[i])})")
         return i
+
+    def mirrored(self) -> SceneData:
+        """The same scene reflected across the plane x = 0: every x negated, every heading
+        theta turned to pi - theta (the views of heading index k are those of index
+        ``MIRROR_HEADING[k]``, flipped left to right), the two ears of every RIR swapped. A
+        valid scene of its own, for augmenting a fit; mirroring twice gives the scene back."""
+        k = list(MIRROR_HEADING)
+
+        def reflect(p: np.ndarray) -> np.ndarray:
+            out = np.array(p, copy=True)
+            out[:, 0] = -out[:, 0]
+            if out.shape[1] > 2:
+                out[:, 2] = np.mod(np.pi - out[:, 2], 2.0 * np.pi)  # stored in [0, 2 pi)
+            return out
+
+        ears = slice(None, None, -1)
+        return SceneData(
+            scene_id=f"{self.scene_id}-mirrored", dataset_profile=self.dataset_profile,
+            spec_profile=self.spec_profile, meta={**self.meta, "mirrored": True},
+            nodes=reflect(self.nodes), neighbors=self.neighbors[:, k], geodesic=self.geodesic,
+            rgb=self.rgb[:, k, :, ::-1], depth=self.depth[:, k, :, ::-1],
+            echo=self.echo[:, k, ears], eval_src=reflect(self.eval_src),
+            eval_rcv=reflect(self.eval_rcv), eval_wave=self.eval_wave[:, ears],
+            pool_src=reflect(self.pool_src), pool_rcv=reflect(self.pool_rcv),
+            pool_wave=self.pool_wave[:, ears], noise_wave=self.noise_wave[:, ears],
+            eval_mag_a=self.eval_mag_a[:, ears], eval_mag_b=self.eval_mag_b[:, ears])
 
     @classmethod
     def load(cls, path: str | Path, cfg_hash: str | None = None) -> SceneData:

@@ -44,6 +44,10 @@ def with_cell_gains(net: LevelNet, x: np.ndarray, pred_early: np.ndarray) -> np.
     return (pred_early * np.exp(gain)).astype(np.float32)
 
 
+#: the context draws of a mirrored scene: scene index + this (no original scene's stream)
+MIRROR_STREAM = 1_000_000
+
+
 @dataclass(frozen=True)
 class FitLevelArgs:
     """activerir fit-level"""
@@ -65,6 +69,7 @@ class FitLevelArgs:
     routes: bool = True  # features of the room source and receiver share, and of the route
     early_frames: int = 4  # first frames also corrected bin by bin (0: cells only)
     max_gain: float = 3.0  # |log gain| cap of the cells and of the early head (3: a factor 20)
+    mirror: bool = False  # also fit on each scene's mirror image (SceneData.mirrored)
     seed: int = 0  # contexts, query subsets, initialisation
     out: str = "runs/level/level.pt"  # the fitted corrector (a JSON report beside it)
     progress: bool = True  # show progress bars
@@ -120,9 +125,12 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     prof = scenes[0].spec_profile
     base = acoustic_model_from_spec(a.model, prof)
     grid = CellGrid.for_profile(prof)
-    parts = [scene_examples(d, si, base, grid, a)
-             for si, d in enumerate(tqdm(scenes, desc="level examples", unit="scene",
-                                         disable=not a.progress))]
+    parts = []
+    for si, d in enumerate(tqdm(scenes, desc="level examples", unit="scene",
+                                disable=not a.progress)):
+        parts.append(scene_examples(d, si, base, grid, a))
+        if a.mirror:  # the mirror-image scene: other contexts, ears and headings swapped
+            parts.append(scene_examples(d.mirrored(), MIRROR_STREAM + si, base, grid, a))
     x, pred_lv, gt_lv, mask, clean, pred_early, gt_early = (
         np.concatenate(p) for p in zip(*parts, strict=True))
     t_data = time.perf_counter() - t0
@@ -187,7 +195,8 @@ def write_card(a: FitLevelArgs, report: dict[str, object]) -> None:
              f"- made by: `{card['command']}`", f"- fitted on: {card['fitted_on']}",
              f"- config: hidden {a.hidden}, epochs {a.epochs}, first band {a.first_band}, "
              f"clean early {a.clean_early}, routes {a.routes}, early frames per bin "
-             f"{a.early_frames}, max log gain {a.max_gain:g}, contexts per scene "
+             f"{a.early_frames}, max log gain {a.max_gain:g}, "
+             f"{'each scene and its mirror image, ' if a.mirror else ''}contexts per scene "
              f"{a.contexts_per_scene} of sizes "
              f"{', '.join(map(str, a.sizes))}, {a.pool_queries} pool queries per context",
              f"- validation ({val['scenes']} {a.val_split} scenes): cell-mean STFT L1 "
