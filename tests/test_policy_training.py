@@ -201,8 +201,8 @@ def test_learning_curve_files_refuse_what_is_not_one(tmp_path) -> None:
     assert plot_curves({"a": rec, "b": rec}, tmp_path / "two.png").stat().st_size > 1000
 
 
-def test_resume_refuses_another_preset_reward_or_observation_space(tiny_root, tmp_path
-                                                                    ) -> None:
+def test_resume_refuses_another_preset_reward_renderer_or_observation_space(
+        tiny_root, tmp_path) -> None:
     run = tmp_path / "run"
     train_policy(_args(tiny_root, run, updates=1))
     with pytest.raises(ValueError, match="policy preset: checkpoint 'tiny-fast', this run "
@@ -216,6 +216,13 @@ def test_resume_refuses_another_preset_reward_or_observation_space(tiny_root, tm
         train_policy(_args(tiny_root, run, sample_budget=4, resume=True))
     with pytest.raises(ValueError, match="teacher: checkpoint '', this run 'frontier'"):
         train_policy(_args(tiny_root, run, imitate="frontier", resume=True))
+    # the reward's renderer by its weights: `default` is whatever is committed at the time
+    from activerir.models.acoustic import renderer_digest
+
+    assert "Reward renderer: `nearest`" in (run / "RUN.md").read_text()
+    with pytest.raises(ValueError, match="reward renderer .*: checkpoint 'nearest', this run "
+                                         f"'{renderer_digest('fsrir')}'"):
+        train_policy(_args(tiny_root, run, model="fsrir", resume=True))
 
 
 # ------------------------------------------------------------------------------ rollouts

@@ -109,10 +109,10 @@ RUN_CARD = "RUN.md"
 
 
 def run_card(result: dict[str, Any], args: dict[str, Any], commands: list[str],
-             world_size: int = 1) -> str:
-    """A run folder's card (Markdown): what trained it (every run's command line, in order),
-    its compute added up over every run that continued it (and the warm starts it stands on),
-    and its validation curve's best point."""
+             world_size: int = 1, renderer: str = "") -> str:
+    """A run folder's card (Markdown): what trained it (every run's command line, in order,
+    and the reward's renderer), its compute added up over every run that continued it (and
+    the warm starts it stands on), and its validation curve's best point."""
     tot = result["totals"]
     lines = [f"# Policy run `{Path(args['out']).name}`: preset {args['preset']}, reward "
              f"{args['reward']}", "",
@@ -124,6 +124,8 @@ def run_card(result: dict[str, Any], args: dict[str, Any], commands: list[str],
              "processes.", "",
              "## Commands, one per run", ""]
     lines += [f"{i + 1}. `{c}`" for i, c in enumerate(commands)]
+    if renderer:
+        lines += ["", f"Reward renderer: {renderer}."]
     lines += ["", "## Compute", "",
               f"- this run folder: {int(tot['steps']):,} environment steps, "
               f"{float(tot['wall_s']) / 3600:.2f} h wall over {int(tot['runs'])} run(s), "

@@ -311,8 +311,11 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     warm_totals = _load_weights(policy, a.init_from, init) if init is not None else {}
     policy.train()
     opt = torch.optim.Adam(policy.trainable_parameters(), lr=ppo.lr, eps=ppo.eps)
+    from activerir.models.acoustic import renderer_digest
+
+    renderer = renderer_digest(a.model) or a.model  # the weights "default" resolves to now
     run_sig = {"preset": a.preset, "reward": a.reward, "imitate": a.imitate,
-               "num_envs": a.num_envs, "reward_config": json.loads(json.dumps(
+               "num_envs": a.num_envs, "renderer": renderer, "reward_config": json.loads(json.dumps(
                    asdict(cfg_env.reward))),
                "observation": observation_signature(
                    asdict(cfg_env), policy.input_space(env.single_observation_space))}
@@ -379,7 +382,8 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
     run = RunLoop(info, out, {
         "args": asdict(a), "policy": asdict(policy.config), "ppo": asdict(ppo),
         "env": asdict(cfg_env), "world_size": info.world_size,
-        "reward_model": type(model).__name__, "train_scenes": env.tables.scene_ids},
+        "reward_model": type(model).__name__, "reward_renderer": renderer,
+        "train_scenes": env.tables.scene_ids},
         desc="train-policy", unit="update", total=a.updates, initial=update,
         progress=a.progress, max_minutes=a.max_minutes, checkpoint_minutes=a.checkpoint_minutes)
     steps_done = 0
@@ -498,17 +502,18 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
               "totals": ex["totals"], "imitation": imitation_log}
     run.write_result(result)
     if info.is_main:
-        _write_run_card(out, result, asdict(a), earlier_commands, info.world_size)
+        _write_run_card(out, result, asdict(a), earlier_commands, info.world_size,
+                        f"`{a.model}` ({type(model).__name__}, digest {renderer})")
     return result
 
 
 def _write_run_card(out: Path, result: dict[str, Any], args: dict[str, Any],
-                    earlier: list[str], world_size: int = 1) -> None:
+                    earlier: list[str], world_size: int = 1, renderer: str = "") -> None:
     from activerir.io import write_text_atomic
     from activerir.training.curves import RUN_CARD, run_card
 
     write_text_atomic(out / RUN_CARD, run_card(result, args, [*earlier, train_command(args)],
-                                               world_size))
+                                               world_size, renderer))
 
 
 def save_slim(path: Path, policy: ActiveRIRPolicy, extra: dict[str, Any],

@@ -18,7 +18,8 @@ import torch
 
 #: run settings a resumed run must share with its checkpoint, and what each is called
 RESUME_KEYS = {"preset": "policy preset", "reward": "reward", "imitate": "teacher",
-               "num_envs": "environments per process"}
+               "num_envs": "environments per process",
+               "renderer": "reward renderer (its weights' digest; unrecorded before 2026-12-24)"}
 
 
 def pack(obj: Any) -> Any:
@@ -72,8 +73,9 @@ def _jsonable(x: Any) -> Any:
 def check_resume(path: str, saved: dict[str, Any], run: dict[str, Any]) -> None:
     """ValueError naming both sides when checkpoint ``path``'s run settings (``saved``: the
     ``extra["run"]`` of the checkpoint) differ from this run's (``run``) in the policy preset,
-    the reward (its name or its resolved weights and queries), the teacher, the number of
-    environments, or the observation space."""
+    the reward (its name, its config and the digest of the renderer's weights: ``default``
+    names whatever is committed), the teacher, the number of environments, or the observation
+    space."""
     problems = []
     for key, what in RESUME_KEYS.items():
         if saved.get(key) != run.get(key):
