@@ -186,6 +186,12 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
     from activerir.models.acoustic import acoustic_model_from_spec
 
     names = expand_eval_agents(a.agents)
+    seen: dict[str, str] = {}
+    for name in names:  # results go by label: two agents under one would be one row
+        other = seen.setdefault(agent_label(name), name)
+        if other != name:
+            raise ValueError(f"--agents: {other} and {name} would both be reported as "
+                             f"{agent_label(name)!r}; copy one to a file of another name")
     if a.episodes_per_scene < 1:
         raise ValueError(f"episodes_per_scene={a.episodes_per_scene}: expected at least 1")
     if a.threads < 0:
