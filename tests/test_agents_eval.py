@@ -137,16 +137,20 @@ def test_agents_of_the_same_episodes_are_reused_and_stale_ones_run_again(tiny_ro
 
 
 def test_pose_noise_moves_a_map_reading_agent_and_is_seeded(tiny_root, tmp_path) -> None:
-    """Frontier plans on the map it pastes at its pose readings: noisy readings change its
-    episodes; the same seeds give the same noisy episodes."""
-    def run(noise: bool) -> list[dict]:
+    """Frontier plans on the map it pastes at its pose readings: noisy raw readings change its
+    episodes; the same seeds give the same noisy episodes; with the default pose estimate
+    (the lattice) the noise is undone and the episodes are the clean ones."""
+    def run(noise: bool, estimate: str = "reading") -> list[dict]:
         return evaluate_agents(_args(tiny_root, agents="frontier", pose_noise=noise,
-                                     time_budget=30, out=str(tmp_path / f"n{noise}")),
+                                     pose_estimate=estimate, time_budget=30,
+                                     out=str(tmp_path / f"n{noise}{estimate}")),
                                progress=False)["agents"]["frontier"]["episodes"]
 
     clean, noisy, again = run(False), run(True), run(True)
     assert noisy == again
     assert [e["curve"] for e in clean] != [e["curve"] for e in noisy]
+    assert EvalAgentsArgs().pose_estimate == "lattice"
+    assert [e["curve"] for e in run(True, "lattice")] == [e["curve"] for e in clean]
 
 
 def test_regression_the_corrector_and_its_base_never_share_episodes() -> None:

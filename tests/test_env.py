@@ -363,21 +363,30 @@ def test_eval_error_is_the_papers_metric_for_any_prefix_of_the_context(scenes, t
 
 
 def test_pose_noise_drifts_the_reading_reproducibly(scenes, tables):
+    from activerir.env.config import PoseNoise
+
     noise = {"sensor_xy": 0.05, "sensor_theta": 0.02, "actuation_xy": 0.05,
              "actuation_theta": 0.02}
 
-    def readings(seed: int):
-        env = make_env(scenes, tables, pose_noise=noise, reward={"acoustic": 0.0})
+    def readings(seed: int, estimate: str = "reading"):
+        cfg = EnvConfig(pose_noise=PoseNoise(**noise), pose_estimate=estimate,
+                        reward=RewardConfig(acoustic=0.0))
+        env = make_env(scenes, tables, config=cfg)
         env.reset(seed=seed)
         return np.array([env.step(LEFT)[0]["pose"] for _ in range(20)])
 
+    def heading_error(obs: np.ndarray) -> np.ndarray:
+        angle = np.arctan2(obs[:, 2], obs[:, 3])
+        true = np.angle(np.exp(1j * np.arange(1, 21) * math.pi / 2))
+        return np.abs(np.angle(np.exp(1j * (angle - true))))
+
     a, b = readings(9), readings(9)
     np.testing.assert_array_equal(a, b)
-    angle = np.arctan2(a[:, 2], a[:, 3])
-    true = np.angle(np.exp(1j * np.arange(1, 21) * math.pi / 2))
-    err = np.abs(np.angle(np.exp(1j * (angle - true))))
-    assert err.max() > 0.01  # the reading drifts away from the true heading
+    assert heading_error(a).max() > 0.01  # the raw reading drifts away from the true heading
     np.testing.assert_allclose(a[:, :2], 0, atol=1.0)  # turning only: drift, no jump
+    # the default estimate (lattice) keeps the true heading under the same noise
+    assert EnvConfig().pose_estimate == "lattice"
+    assert heading_error(readings(9, "lattice")).max() < 1e-5
 
 
 def test_lattice_pose_estimate_removes_a_constructed_drift() -> None:

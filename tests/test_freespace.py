@@ -31,16 +31,18 @@ def _scan(scene: Scene, poses: np.ndarray) -> np.ndarray:
     return horizon_scan(torch.as_tensor(depth, dtype=torch.float32), 10.0).numpy()
 
 
-def test_a_seen_wall_sends_the_route_through_the_door() -> None:
+@pytest.mark.parametrize("res", [RES_M, 0.4])
+def test_a_seen_wall_sends_the_route_through_the_door(res) -> None:
+    """On the default grid and on a coarser one (faster, the same door found)."""
     src, rcv = np.array([[2.0, 1.0]]), np.array([[6.0, 1.0]])
-    split = route_lengths(POSES, _scan(SPLIT, POSES), src, rcv)[0]
-    open_room = route_lengths(POSES, _scan(ROOM, POSES), src, rcv)[0]
+    split = route_lengths(POSES, _scan(SPLIT, POSES), src, rcv, res)[0]
+    open_room = route_lengths(POSES, _scan(ROOM, POSES), src, rcv, res)[0]
     # through the door at (4, 3.5): about 2 x sqrt(2^2 + 2.5^2) = 6.4 m, not the 4 m straight
     assert 6.0 < split < 8.5
     assert 4.0 <= open_room < 4.6  # seen free, the straight line (give or take the grid)
-    feats = route_features(POSES, _scan(SPLIT, POSES), src, rcv)
+    feats = route_features(POSES, _scan(SPLIT, POSES), src, rcv, res)
     assert feats.shape == (1, 3) and feats[0, 2] == 1.0  # a detour
-    assert route_features(POSES, _scan(ROOM, POSES), src, rcv)[0, 2] == 0.0
+    assert route_features(POSES, _scan(ROOM, POSES), src, rcv, res)[0, 2] == 0.0
 
 
 def test_unseen_space_costs_more_and_no_route_is_shorter_than_the_straight_line() -> None:
@@ -79,3 +81,9 @@ def test_route_inputs_of_the_wrong_shape_are_refused(bad) -> None:
         route_lengths(POSES, bad, np.zeros((1, 2)), np.ones((1, 2)))
     with pytest.raises(ValueError, match="matching"):
         route_lengths(POSES, _scan(ROOM, POSES), np.zeros((2, 2)), np.ones((1, 2)))
+
+
+@pytest.mark.parametrize("res", [0.0, -0.25, 2.0, float("nan")])
+def test_a_route_grid_cell_out_of_range_is_refused(res) -> None:
+    with pytest.raises(ValueError, match="grid cell"):
+        route_lengths(POSES, _scan(ROOM, POSES), np.zeros((1, 2)), np.ones((1, 2)), res)

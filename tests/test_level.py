@@ -145,7 +145,8 @@ def test_corrected_reward_by_view_id_equals_predict(tiny_root, routes) -> None:
     """The corrector's per-view reward path (its features' per-view parts kept per view id)
     gives the errors of ``predict`` on a fresh Context, for contexts that grow, repeat a view
     or start over, warmed or not; and the gains do change the errors. With ``routes`` (the
-    features of the shared room and the route) and an early head (level-cpu v2) as without."""
+    features of the shared room and the route, on a coarser route grid than the default, which
+    both paths must take from the config) and an early head (level-cpu v2) as without."""
     from activerir.env.config import EnvConfig
     from activerir.env.core import EpisodeBatch
     from activerir.env.environment import load_scenes
@@ -167,7 +168,7 @@ def test_corrected_reward_by_view_id_equals_predict(tiny_root, routes) -> None:
                          routes=routes).shape[1]
     torch.manual_seed(0)
     net = LevelNet(dim, grid, LevelConfig(hidden=32, first_band=1, routes=routes,
-                                          early_frames=4 if routes else 0))
+                                          early_frames=4 if routes else 0, route_res=0.4))
     torch.nn.init.normal_(net.net[-1].weight, std=0.05)  # nonzero gains
     if routes:  # and the early head's, per bin
         torch.nn.init.normal_(net.early[-1].weight, std=0.05)
@@ -234,9 +235,11 @@ def test_fit_level_writes_a_renderer_with_its_card(tiny_root, tmp_path) -> None:
     for bad in (0.0, -1.0, float("nan")):  # refused before any data is read
         with pytest.raises(ValueError, match="max-gain"):
             run_fit_level(FitLevelArgs(root=str(tmp_path / "none"), max_gain=bad))
+        with pytest.raises(ValueError, match="route-res"):
+            run_fit_level(FitLevelArgs(root=str(tmp_path / "none"), route_res=bad))
     report = run_fit_level(FitLevelArgs(profile="tiny", root=str(tiny_root), contexts_per_scene=2,
                                         sizes=(5, 10), pool_queries=20, hidden=16, epochs=2,
-                                        max_gain=5.0, mirror=True, out=str(out),
+                                        max_gain=5.0, mirror=True, route_res=0.4, out=str(out),
                                         progress=False))
     from activerir.data.build import load_split
 
@@ -254,6 +257,7 @@ def test_fit_level_writes_a_renderer_with_its_card(tiny_root, tmp_path) -> None:
     card_md = out.with_suffix(".card.md").read_text()
     assert model.net.config.max_gain == 5.0 and "max log gain 5" in card_md
     assert "mirror image" in card_md
+    assert model.net.config.route_res == 0.4 and "grid 0.4 m" in card_md
     from activerir.models.acoustic import FSRIRModel
 
     ctx = context_from_indices(d, np.arange(0, 40, 4))

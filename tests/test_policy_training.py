@@ -7,6 +7,7 @@ and every Table II reward config on the real tiny dataset.
 
 from __future__ import annotations
 
+import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -223,6 +224,30 @@ def test_resume_refuses_another_preset_reward_renderer_or_observation_space(
     with pytest.raises(ValueError, match="reward renderer .*: checkpoint 'nearest', this run "
                                          f"'{renderer_digest('fsrir')}'"):
         train_policy(_args(tiny_root, run, model="fsrir", resume=True))
+
+
+def test_resume_ignores_the_pose_estimate_only_without_pose_noise() -> None:
+    """A run recorded with the raw reading as its estimate and no noise (every run before the
+    lattice estimate was the default) resumes under the new default; with noise on, the
+    estimate shapes the observations and another one is refused."""
+    from dataclasses import asdict
+
+    from activerir.env.config import EnvConfig, PoseNoise
+    from activerir.training.resume import check_resume, observation_signature
+
+    def run(noise: PoseNoise, estimate: str) -> dict:
+        sig = observation_signature(asdict(EnvConfig(pose_noise=noise, pose_estimate=estimate)),
+                                    {"pose": ((4,), "float32")})
+        return {"observation": sig}
+
+    old = run(PoseNoise(), "reading")
+    old["observation"]["pose_estimate"] = "reading"  # as recorded before 2026-12-24
+    check_resume("last.pt", old, run(PoseNoise(), "lattice"))
+    noisy = PoseNoise.default_noisy()
+    check_resume("last.pt", run(noisy, "lattice"), run(noisy, "lattice"))
+    with pytest.raises(ValueError, match="pose_estimate: checkpoint 'reading', this run "
+                                         "'lattice'"):
+        check_resume("last.pt", run(noisy, "reading"), run(noisy, "lattice"))
 
 
 # ------------------------------------------------------------------------------ rollouts
@@ -743,6 +768,35 @@ def test_critic_warmup_leaves_the_actor_as_it_was(tiny_root, tmp_path) -> None:
                        critic_warmup=2))  # the third update trains everything
     after = _params(tmp_path / "ppo" / "last.pt")
     assert not torch.equal(before["actor.weight"], after["actor.weight"])
+
+
+def test_critic_lr_gives_the_critic_head_its_own_rate_and_resume_checks_it(tiny_root,
+                                                                          tmp_path) -> None:
+    from activerir.training.ppo import PPOConfig
+
+    run = tmp_path / "run"
+    train_policy(_args(tiny_root, run, updates=1, lr=1e-4, critic_lr=1e-2))
+    raw = torch.load(run / "last.pt", map_location="cpu", weights_only=False)
+    groups = raw["optimizer"]["param_groups"]
+    assert [g["lr"] for g in groups] == [1e-4, 1e-2]
+    assert len(groups[1]["params"]) == 2  # the critic head's weight and bias
+    assert train_policy(_args(tiny_root, run, updates=2, lr=1e-4, critic_lr=1e-2,
+                              resume=True))["update"] == 2
+    with pytest.raises(ValueError, match="2 parameter group.*this run 1 .*--critic-lr"):
+        train_policy(_args(tiny_root, run, updates=3, lr=1e-4, resume=True))
+    with pytest.raises(ValueError, match="critic_lr"):
+        PPOConfig(critic_lr=-1.0)
+
+
+def test_explained_variance_of_a_critic() -> None:
+    from activerir.training.ppo import explained_variance
+
+    g = torch.tensor([[1.0, 2.0], [3.0, 6.0]])
+    valid = torch.tensor([[True, True], [True, False]])  # the 6 is left out
+    assert explained_variance(g, g, valid) == 1.0  # a perfect critic
+    assert abs(explained_variance(torch.full_like(g, 2.0), g, valid)) < 1e-6  # the mean
+    assert explained_variance(-g, g, valid) < 0  # worse than the mean
+    assert math.isnan(explained_variance(g, torch.ones_like(g), valid))  # nothing to explain
 
 
 def test_regression_guided_validation_repeats_exactly(tiny_root) -> None:

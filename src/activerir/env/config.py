@@ -175,11 +175,12 @@ class EnvConfig:
     """Side of the visit-count cells of the novelty reward (m)."""
     reward: RewardConfig = field(default_factory=RewardConfig)
     pose_noise: PoseNoise = field(default_factory=PoseNoise)
-    pose_estimate: str = "reading"
-    """What the agent observes as its pose (and reports for its samples): ``reading``, the
-    noisy reading; ``lattice``, each step's change of reading snapped to the action lattice
+    pose_estimate: str = "lattice"
+    """What the agent observes as its pose (and reports for its samples) under pose noise:
+    ``lattice`` (the default), each step's change of reading snapped to the action lattice
     (a move is 1 m along a start-frame axis or nothing, a turn 90 degrees), which recovers the
-    true pose while a step's error stays under half a lattice step (see ``env.pose``)."""
+    true pose while a step's error stays under half a lattice step (see ``env.pose``);
+    ``reading``, the raw noisy reading. Without noise the two are the reading."""
 
     def __post_init__(self) -> None:
         if self.pose_estimate not in POSE_ESTIMATES:

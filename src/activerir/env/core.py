@@ -140,7 +140,8 @@ class EpisodeBatch:
         self.explored = np.zeros(b, np.int64)  # explored cells
         self.pose_err = np.zeros((b, 3))
         # pose_estimate "lattice": the estimate, updated by each step's change of raw reading
-        self.lattice = cfg.pose_estimate == "lattice"
+        # (without noise the reading is the pose: nothing to correct)
+        self.lattice = cfg.pose_estimate == "lattice" and cfg.pose_noise.enabled
         self.pose_est = np.zeros((b, 3))
         self.noise = np.zeros((b, t, 2, 3))
         self.path = np.full((b, t + 1), -1, np.int64)  # views visited, step by step

@@ -51,7 +51,7 @@ class EvalAgentsArgs:
     reuse_from: str = ""  # more eval-agents JSON files to keep agents from, comma-separated
     pose_noise: bool = False  # noisy pose readings and actuation (PoseNoise.default_noisy)
     noise_parts: str = "both"  # with --pose-noise: both, sensor (drift) or actuation only
-    pose_estimate: str = "reading"  # the agent's pose: reading (noisy) or lattice (corrected)
+    pose_estimate: str = "lattice"  # the agent's pose under noise: lattice (corrected) or reading
     context_poses: str = "true"  # the renderer's sample poses: true, or reading (the agent's)
     episode_curves: bool = True  # each episode's error curve in OUT.json (off: means only)
     threads: int = 0  # torch threads (0: torch's default); 1 when evaluations run side by side
@@ -119,7 +119,7 @@ def episodes_key(a: EvalAgentsArgs, scenes: list[Any]) -> str:
     digest = renderer_digest(a.model) if a.model != "nearest" else None
     noise: dict[str, Any] = ({"pose_noise": asdict(PoseNoise.default_noisy(a.noise_parts))}
                              if a.pose_noise else {})
-    if a.pose_estimate != "reading":
+    if a.pose_noise and a.pose_estimate != "reading":  # without noise both are the reading
         noise["pose_estimate"] = a.pose_estimate
     if a.context_poses != "true":
         noise["context_poses"] = a.context_poses

@@ -15,13 +15,15 @@ setting            noise                         the agent's pose    the rendere
 ``lattice``        sensor drift and actuation    lattice estimate    the agent's estimates
 =================  ============================  ==================  ====================
 
-``behaviour`` is the report's robustness row (the noise acts on what the agent observes, so on
-where it goes and samples); ``believed`` adds what a real system pays too, the renderer placing
-the samples where the agent thinks it took them. Their costs against ``clean`` (paired over the
-episodes) split the total into the agent's behaviour and the renderer's misplaced samples;
-``sensor`` and ``actuation`` split the behaviour cost by the noise's two halves; ``lattice`` is
-the system with the pose corrected (dead reckoning snapped to the action lattice,
-:func:`~activerir.env.pose.snap_increment`).
+``behaviour`` takes the raw reading as the pose (the noise acts on what the agent observes, so
+on where it goes and samples); ``believed`` adds what a real system pays too, the renderer
+placing the samples where the agent thinks it took them. Their costs against ``clean`` (paired
+over the episodes) split the raw reading's total into the agent's behaviour and the renderer's
+misplaced samples; ``sensor`` and ``actuation`` split the behaviour cost by the noise's two
+halves. ``lattice`` is the system as it runs by default (``EnvConfig.pose_estimate``): the pose
+corrected by dead reckoning snapped to the action lattice
+(:func:`~activerir.env.pose.snap_increment`), the renderer given the corrected poses; it is the
+report's robustness row.
 """
 
 from __future__ import annotations
@@ -44,10 +46,10 @@ NOISE_FORMAT_VERSION = 1
 #: setting -> the eval-agents options that make it (on top of the clean run's)
 SETTINGS: dict[str, dict[str, Any]] = {
     "clean": {},
-    "behaviour": {"pose_noise": True},
-    "sensor": {"pose_noise": True, "noise_parts": "sensor"},
-    "actuation": {"pose_noise": True, "noise_parts": "actuation"},
-    "believed": {"pose_noise": True, "context_poses": "reading"},
+    "behaviour": {"pose_noise": True, "pose_estimate": "reading"},
+    "sensor": {"pose_noise": True, "noise_parts": "sensor", "pose_estimate": "reading"},
+    "actuation": {"pose_noise": True, "noise_parts": "actuation", "pose_estimate": "reading"},
+    "believed": {"pose_noise": True, "context_poses": "reading", "pose_estimate": "reading"},
     "lattice": {"pose_noise": True, "context_poses": "reading", "pose_estimate": "lattice"},
 }
 

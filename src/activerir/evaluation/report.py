@@ -199,7 +199,10 @@ def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,
         lines += ["## Pose and actuation noise", "",
                   f"{nz['agent']} over the same episodes with noisy pose readings and "
                   f"actuation ({', '.join(f'{k} {v:.4g}' for k, v in nz['noise'].items())}; "
-                  "metres and radians): final STFT L1 "
+                  f"metres and radians), the agent's pose its {nz.get('pose_estimate', 'reading')}"
+                  f" estimate, the renderer given "
+                  f"{'those poses' if nz.get('context_poses') == 'reading' else 'the true poses'}"
+                  ": final STFT L1 "
                   f"{nz['clean'] * 1e3:.3f} -> {nz['noisy'] * 1e3:.3f}e-3 (the paper: 8.08 -> "
                   f"8.10); noisy minus clean, paired: {p['mean'] * 1e3:+.3f}e-3, 95% CI "
                   f"[{p['ci95_low'] * 1e3:+.3f}, {p['ci95_high'] * 1e3:+.3f}].", ""]

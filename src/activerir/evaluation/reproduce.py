@@ -197,8 +197,11 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
     plot_curves(table_i, out / "fig3_error_vs_step.png")  # the paper's Fig. 3: Table I's agents
     noise = None
     if a.pose_noise and policy is not None:  # the paper's robustness row, the same episodes
+        # the whole system: its pose estimate (the default, lattice) as the agent's pose and
+        # as the poses the renderer places the samples at (eval-noise's ``lattice`` setting)
         noisy = evaluate_agents(replace(eval_args, agents=str(weights["activerir"]),
-                                        out=str(out / "agents_noisy"), pose_noise=True),
+                                        out=str(out / "agents_noisy"), pose_noise=True,
+                                        context_poses="reading"),
                                 progress=a.progress)
         write_json_atomic(out / "agents_noisy.json", compact_curves(noisy))
         noise = _noise_row(report, noisy, policy)
@@ -285,6 +288,8 @@ def _noise_row(clean: dict[str, Any], noisy: dict[str, Any], policy: str) -> dic
     return {"agent": policy, "clean": both["agents"]["clean"]["final_error_mean"],
             "noisy": both["agents"]["noisy"]["final_error_mean"],
             "noise": noisy["config"]["pose_noise"],
+            "pose_estimate": noisy["config"].get("pose_estimate", "reading"),
+            "context_poses": noisy["args"].get("context_poses", "true"),
             "paired": paired_stats(both, "noisy", "clean")}
 
 

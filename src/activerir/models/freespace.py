@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: floor grid resolution (m)
+#: floor grid resolution (m) by default (level-cpu v2's); ``res`` arguments override it
 RES_M = 0.25
 #: cost per metre of a cell no view saw (a seen free cell costs 1)
 UNSEEN_COST = 1.5
@@ -31,10 +31,11 @@ _FREE, _WALL = 1, 2
 
 
 def floor_grid(poses: np.ndarray, scan: np.ndarray, lo: np.ndarray, shape: tuple[int, int],
-               fov_deg: float = 90.0, max_depth: float = 10.0) -> np.ndarray:
+               fov_deg: float = 90.0, max_depth: float = 10.0, res: float = RES_M
+               ) -> np.ndarray:
     """(nx, ny) int8 cells: 0 unseen, 1 free, 2 wall, from views at ``poses`` (C, 3) with
     horizon z-depth ``scan`` (C, W) (:func:`~activerir.models.sight.horizon_scan`, column 0 on
-    the left); cell (i, j) covers ``lo + (i, j) * RES_M`` onwards."""
+    the left); cell (i, j) covers ``lo + (i, j) * res`` onwards."""
     nx, ny = shape
     state = np.zeros(shape, np.int8)
     poses = np.asarray(poses, np.float64)
@@ -50,30 +51,32 @@ def floor_grid(poses: np.ndarray, scan: np.ndarray, lo: np.ndarray, shape: tuple
     norm = np.sqrt(1.0 + slope * slope)  # (W,)
     rng = scan * norm
     ux, uy = dx / norm, dy / norm
-    step = RES_M / 2.0
+    step = res / 2.0
     t = np.arange(0.0, max_depth * float(norm.max()), step)  # (S,)
     free = t[None, None, :] < (rng - WALL_MARGIN_M)[..., None]  # (C, W, S)
     px = poses[:, 0, None, None] + t * ux[..., None]
     py = poses[:, 1, None, None] + t * uy[..., None]
-    _mark(state, lo, px[free], py[free], _FREE)
+    _mark(state, lo, px[free], py[free], _FREE, res)
     hit = scan < max_depth - 1e-3
     hx = (poses[:, 0:1] + rng * ux)[hit]
     hy = (poses[:, 1:2] + rng * uy)[hit]
-    _mark(state, lo, hx, hy, _WALL)  # walls win over free
+    _mark(state, lo, hx, hy, _WALL, res)  # walls win over free
     return state
 
 
-def _mark(state: np.ndarray, lo: np.ndarray, x: np.ndarray, y: np.ndarray, value: int) -> None:
-    i = np.floor((x - lo[0]) / RES_M).astype(np.int64)
-    j = np.floor((y - lo[1]) / RES_M).astype(np.int64)
+def _mark(state: np.ndarray, lo: np.ndarray, x: np.ndarray, y: np.ndarray, value: int,
+          res: float) -> None:
+    i = np.floor((x - lo[0]) / res).astype(np.int64)
+    j = np.floor((y - lo[1]) / res).astype(np.int64)
     ok = (i >= 0) & (i < state.shape[0]) & (j >= 0) & (j < state.shape[1])
     i, j = i[ok], j[ok]
     state[i, j] = np.maximum(state[i, j], value)
 
 
-def _graph(state: np.ndarray):
-    """The grid's 8-neighbour graph (a diagonal step only where both cells beside it are
-    open), edge weights the mean cost of its two cells times the step length."""
+def _graph(state: np.ndarray, res: float = RES_M):
+    """The grid's 8-neighbour graph (cells ``res`` m wide; a diagonal step only where both
+    cells beside it are open), edge weights the mean cost of its two cells times the step
+    length."""
     from scipy.sparse import coo_matrix
 
     nx, ny = state.shape
@@ -93,20 +96,23 @@ def _graph(state: np.ndarray):
         vals.append(v)
 
     s, e, al = slice(0, -1), slice(1, None), slice(None)
-    add((s, al), (e, al), RES_M)
-    add((al, s), (al, e), RES_M)
-    diag = RES_M * np.sqrt(2.0)
+    add((s, al), (e, al), res)
+    add((al, s), (al, e), res)
+    diag = res * np.sqrt(2.0)
     add((s, s), (e, e), diag, (wall[e, s], wall[s, e]))
     add((s, e), (e, s), diag, (wall[e, e], wall[s, s]))
     r, c, v = (np.concatenate(x) for x in (rows, cols, vals))
     return coo_matrix((v, (r, c)), shape=(nx * ny, nx * ny)).tocsr()
 
 
-def route_lengths(poses: np.ndarray, scan: np.ndarray, src: np.ndarray, rcv: np.ndarray
-                  ) -> np.ndarray:
+def route_lengths(poses: np.ndarray, scan: np.ndarray, src: np.ndarray, rcv: np.ndarray,
+                  res: float = RES_M) -> np.ndarray:
     """(K,) shortest receiver-to-source path lengths (m, weighted as the module docstring says)
     for source and receiver xy ``src``, ``rcv`` (K, 2), never shorter than the straight line;
-    a pair the seen walls separate gets 3x its straight line plus 5 m."""
+    a pair the seen walls separate gets 3x its straight line plus 5 m. ``res``: the floor
+    grid's cell side (m); the search's cost grows about as its inverse cube."""
+    if not (np.isfinite(res) and 0.05 <= res <= 1.0):
+        raise ValueError(f"route_lengths: grid cell res={res} m: expected 0.05 .. 1 m")
     from scipy.sparse.csgraph import dijkstra
 
     poses, scan = np.asarray(poses, np.float64).reshape(-1, 3), np.asarray(scan)
@@ -120,12 +126,12 @@ def route_lengths(poses: np.ndarray, scan: np.ndarray, src: np.ndarray, rcv: np.
     src = np.asarray(src, np.float64)[:, :2]
     rcv = np.asarray(rcv, np.float64)[:, :2]
     pts = np.concatenate([src, rcv, poses[:, :2]])
-    lo = np.floor((pts.min(0) - GRID_MARGIN_M) / RES_M) * RES_M  # on the lattice: repeatable
-    shape = tuple(int(v) for v in np.ceil((pts.max(0) + GRID_MARGIN_M - lo) / RES_M) + 1)
-    state = floor_grid(poses, scan, lo, shape)
+    lo = np.floor((pts.min(0) - GRID_MARGIN_M) / res) * res  # on the lattice: repeatable
+    shape = tuple(int(v) for v in np.ceil((pts.max(0) + GRID_MARGIN_M - lo) / res) + 1)
+    state = floor_grid(poses, scan, lo, shape, res=res)
 
     def cell(p: np.ndarray) -> np.ndarray:
-        ij = np.clip(np.floor((p - lo) / RES_M).astype(np.int64), 0, np.array(shape) - 1)
+        ij = np.clip(np.floor((p - lo) / res).astype(np.int64), 0, np.array(shape) - 1)
         return ij[:, 0] * shape[1] + ij[:, 1]
 
     cs, cr = cell(src), cell(rcv)
@@ -135,17 +141,18 @@ def route_lengths(poses: np.ndarray, scan: np.ndarray, src: np.ndarray, rcv: np.
     if len(np.unique(cs)) < len(np.unique(cr)):  # the graph is symmetric: start at the fewer
         cs, cr = cr, cs
     starts, inverse = np.unique(cr, return_inverse=True)
-    dist = dijkstra(_graph(state), indices=starts, directed=False)[inverse.reshape(-1), cs]
+    dist = dijkstra(_graph(state, res), indices=starts, directed=False)[inverse.reshape(-1), cs]
     straight = np.linalg.norm(src - rcv, axis=1)
     dist = np.where(np.isfinite(dist), dist, 3.0 * straight + 5.0)
     return np.maximum(dist, straight)
 
 
-def route_features(poses: np.ndarray, scan: np.ndarray, src: np.ndarray, rcv: np.ndarray
-                   ) -> np.ndarray:
+def route_features(poses: np.ndarray, scan: np.ndarray, src: np.ndarray, rcv: np.ndarray,
+                   res: float = RES_M) -> np.ndarray:
     """(K, 3) float32 per query: log(route + 0.25), log((route + 0.25) / (straight + 0.25))
-    and whether the route is a detour (over 1.3x the straight line plus 0.5 m)."""
-    route = route_lengths(poses, scan, src, rcv)
+    and whether the route is a detour (over 1.3x the straight line plus 0.5 m); the routes
+    searched on a grid of ``res`` m cells."""
+    route = route_lengths(poses, scan, src, rcv, res)
     straight = np.linalg.norm(np.asarray(src)[:, :2] - np.asarray(rcv)[:, :2], axis=1)
     return np.stack([np.log(route + 0.25), np.log((route + 0.25) / (straight + 0.25)),
                      (route > 1.3 * straight + 0.5).astype(np.float64)], axis=1).astype(np.float32)

@@ -55,6 +55,8 @@ _EPS = 1e-6
 LEVEL_FORMAT_VERSION = 2  # 2: the features of the echoes whose views saw the query
 #: frames an early head corrects bin by bin (31 ms: the direct sound, first reflections)
 EARLY_FRAMES = 4
+#: the route search's floor grid cell (m) unless a corrector's config says otherwise
+ROUTE_RES_M = 0.25
 #: the committed corrector's file name under the weights folder
 LEVEL_WEIGHTS_NAME = "level-cpu.pt"
 
@@ -122,12 +124,14 @@ def _interp_matrix(centres: np.ndarray, n: int) -> np.ndarray:
 
 
 def level_features(grid: CellGrid, context: Context, queries: Queries,
-                   base_levels: np.ndarray, routes: bool = False) -> np.ndarray:
+                   base_levels: np.ndarray, routes: bool = False,
+                   route_res: float = ROUTE_RES_M) -> np.ndarray:
     """(K, D) float32 features of each query (see the module docstring).
 
     ``base_levels``: (K, 2, nf, nt) cell levels of the base model's prediction. ``routes``:
     add the echoes whose views saw both source and receiver, and the route through the space
-    the views saw free (:func:`~activerir.models.freespace.route_features`).
+    the views saw free (:func:`~activerir.models.freespace.route_features`, on a floor grid of
+    ``route_res`` m cells).
     """
     from activerir.models.freespace import route_features
     from activerir.models.sight import horizon_scan
@@ -137,7 +141,7 @@ def level_features(grid: CellGrid, context: Context, queries: Queries,
     points = np.concatenate([queries.src[:, :2], queries.rcv[:, :2]])
     seen = _seen_free(context.poses, scan.numpy(), points)  # (2K, C)
     sight = _sight_features(context.poses, scan, queries)
-    route = (route_features(context.poses, scan.numpy(), queries.src, queries.rcv)
+    route = (route_features(context.poses, scan.numpy(), queries.src, queries.rcv, route_res)
              if routes else None)
     return assemble_features(echo, context.poses, seen, sight, queries, base_levels, route)
 
@@ -244,6 +248,7 @@ class LevelConfig:
     routes: bool = False  # features of the shared room and the route (level-cpu v2 on)
     early_frames: int = 0  # first frames also given a gain per frequency bin (an early head)
     early_epochs: int = 10  # the early head's passes over the low-noise examples
+    route_res: float = ROUTE_RES_M  # the route search's floor grid cell (m; level-cpu v2 0.25)
 
 
 class LevelNet(nn.Module):
@@ -436,8 +441,9 @@ class LevelCorrectedModel:
               ) -> tuple[np.ndarray, np.ndarray]:
         """Log gains for the base prediction ``base``: (K, 2, nf, nt) of the cells and
         (K, 2, F, early_frames) of the early head, per bin, on top of them."""
+        cfg = self.net.config
         x = level_features(self.grid, context, queries, self.grid.levels(base),
-                           routes=self.net.config.routes)
+                           routes=cfg.routes, route_res=cfg.route_res)
         with torch.no_grad():
             xt = torch.from_numpy(x)
             return self.net(xt).numpy(), self.net.early_gains(xt).numpy()
@@ -555,7 +561,8 @@ class LevelViewErrors:
             from activerir.models.freespace import route_features
 
             scan = torch.stack([self._scan[v] for v in ids]).numpy()
-            route = route_features(poses, scan, queries.src, queries.rcv)
+            route = route_features(poses, scan, queries.src, queries.rcv,
+                                   self.model.net.config.route_res)
         x = assemble_features(np.stack([self._echo[v] for v in ids]), poses,
                               np.stack([self._seen[(key, v)] for v in ids], axis=1),
                               sight, queries, grid.levels(base), route)

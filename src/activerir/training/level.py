@@ -69,6 +69,7 @@ class FitLevelArgs:
     routes: bool = True  # features of the room source and receiver share, and of the route
     early_frames: int = 4  # first frames also corrected bin by bin (0: cells only)
     max_gain: float = 3.0  # |log gain| cap of the cells and of the early head (3: a factor 20)
+    route_res: float = 0.25  # the route search's floor grid cell (m): coarser is faster
     mirror: bool = False  # also fit on each scene's mirror image (SceneData.mirrored)
     seed: int = 0  # contexts, query subsets, initialisation
     out: str = "runs/level/level.pt"  # the fitted corrector (a JSON report beside it)
@@ -99,7 +100,8 @@ def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
         gt = np.concatenate([pool_lv[rows], eval_lv])
         pred = np.asarray(base.predict(ctx, q), np.float32)
         pred_lv = grid.levels(pred)
-        xs.append(level_features(grid, ctx, q, pred_lv, routes=a.routes))
+        xs.append(level_features(grid, ctx, q, pred_lv, routes=a.routes,
+                                 route_res=a.route_res))
         cs.append(np.arange(len(q)) >= len(rows))
         pe.append(pred[len(rows):, ..., :e])
         ge.append(eval_early)
@@ -120,6 +122,8 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
 
     if not (a.max_gain > 0 and np.isfinite(a.max_gain)):
         raise ValueError(f"--max-gain {a.max_gain}: expected a positive number")
+    if not (np.isfinite(a.route_res) and 0.05 <= a.route_res <= 1.0):
+        raise ValueError(f"--route-res {a.route_res}: expected a grid cell of 0.05 to 1 m")
     t0 = time.perf_counter()
     scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
     prof = scenes[0].spec_profile
@@ -135,7 +139,8 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
         np.concatenate(p) for p in zip(*parts, strict=True))
     t_data = time.perf_counter() - t0
     cfg = LevelConfig(hidden=a.hidden, epochs=a.epochs, seed=a.seed, first_band=a.first_band,
-                      routes=a.routes, early_frames=a.early_frames, max_gain=a.max_gain)
+                      routes=a.routes, early_frames=a.early_frames, max_gain=a.max_gain,
+                      route_res=a.route_res)
     net = fit_level_net(x, pred_lv, gt_lv, mask, grid, cfg, progress=a.progress)
     if a.early_frames:  # on top of the fitted cells, from the low-noise examples only
         fit_early_head(net, x[clean], with_cell_gains(net, x[clean], pred_early), gt_early,
@@ -194,7 +199,8 @@ def write_card(a: FitLevelArgs, report: dict[str, object]) -> None:
     lines = [f"# {out.name}: level corrector over `{a.model}`", "",
              f"- made by: `{card['command']}`", f"- fitted on: {card['fitted_on']}",
              f"- config: hidden {a.hidden}, epochs {a.epochs}, first band {a.first_band}, "
-             f"clean early {a.clean_early}, routes {a.routes}, early frames per bin "
+             f"clean early {a.clean_early}, routes {a.routes}"
+             f"{f' (grid {a.route_res:g} m)' if a.routes else ''}, early frames per bin "
              f"{a.early_frames}, max log gain {a.max_gain:g}, "
              f"{'each scene and its mirror image, ' if a.mirror else ''}contexts per scene "
              f"{a.contexts_per_scene} of sizes "

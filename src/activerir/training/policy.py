@@ -71,6 +71,7 @@ from activerir.training.ppo import (
     RolloutBuffer,
     bootstrap_value,
     collect_rollout,
+    make_optimizer,
     ppo_update,
 )
 from activerir.training.runloop import RunLoop
@@ -118,6 +119,7 @@ class TrainPolicyArgs:
     entropy_coef: float = PPOConfig.entropy_coef  # entropy bonus
     reward_scale: float = PPOConfig.reward_scale  # rewards are multiplied by this for learning
     critic_warmup: int = 0  # first updates train only the critic's head (after --init-from)
+    critic_lr: float = 0.0  # the critic head's own learning rate (0: --lr)
     time_budget: int = EnvConfig.time_budget  # T
     sample_budget: int = EnvConfig.sample_budget  # N
     seed: int = 0  # run seed
@@ -135,7 +137,7 @@ class TrainPolicyArgs:
     reward_queries: int = 60  # K, fixed queries per scene of the acoustic reward (paper: 60)
     defer_rewards: bool = False  # compute a rollout's acoustic rewards at its end, batched
     pose_noise: bool = False  # train under the report's pose and actuation noise
-    pose_estimate: str = "reading"  # the agent's pose: reading (noisy) or lattice (corrected)
+    pose_estimate: str = "lattice"  # the agent's pose under noise: lattice (corrected) or reading
     threads: int = 0  # torch threads (0: torch's default)
     progress: bool = True  # show a progress bar
 
@@ -143,7 +145,7 @@ class TrainPolicyArgs:
         return PPOConfig(rollout_steps=self.rollout_steps, epochs=self.epochs,
                          minibatches=self.minibatches, lr=self.lr, clip=self.clip,
                          entropy_coef=self.entropy_coef, reward_scale=self.reward_scale,
-                         critic_warmup=self.critic_warmup)
+                         critic_warmup=self.critic_warmup, critic_lr=self.critic_lr)
 
     def policy_config(self) -> PolicyConfig:
         """The preset's policy config (sampling on the uniform schedule for such a reward)."""
@@ -310,7 +312,7 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
         policy.load_frozen_encoders(source)
     warm_totals = _load_weights(policy, a.init_from, init) if init is not None else {}
     policy.train()
-    opt = torch.optim.Adam(policy.trainable_parameters(), lr=ppo.lr, eps=ppo.eps)
+    opt = make_optimizer(policy, ppo)
     from activerir.models.acoustic import renderer_digest
 
     renderer = renderer_digest(a.model) or a.model  # the weights "default" resolves to now
@@ -338,6 +340,12 @@ def train_policy(a: TrainPolicyArgs) -> dict[str, Any]:
             raise ValueError(f"{resume_path}: has no optimizer state to resume from; use "
                              "--init-from for its weights")
         policy.load_state_dict(saved.state_dict())
+        groups = len(raw["optimizer"].get("param_groups", []))
+        if groups != len(opt.param_groups):
+            raise ValueError(f"{resume_path}: its optimizer has {groups} parameter group(s), "
+                             f"this run {len(opt.param_groups)} (--critic-lr gives the critic "
+                             "its own): resume with the checkpoint's --critic-lr, or start a "
+                             "new run with --init-from")
         opt.load_state_dict(raw["optimizer"])
         update, best_val = int(extra["update"]), float(extra["best_val"])
         history = list(extra.get("history", []))

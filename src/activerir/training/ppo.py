@@ -14,6 +14,7 @@ truncation to bootstrap through).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -56,12 +57,18 @@ class PPOConfig:
     reward_scale: float = 0.01
     """rewards are multiplied by this before learning (the paper's weights give returns in the
     hundreds; the value head learns scaled returns)"""
+    critic_lr: float = 0.0
+    """the critic head's own Adam learning rate (0: ``lr``); beyond the paper: after a warm
+    start from imitation the head has never been trained, and at the actor's small rate it
+    stays below what a linear fit of the same inputs explains (``scripts/ppo_diagnostics.py``)"""
     critic_warmup: int = 0
     """the first this many updates train the critic's head alone (the actor, and everything it
     reads, unchanged): for PPO from an imitated policy, whose critic has never been trained
     and would otherwise steer the first updates with noise advantages; beyond the paper"""
 
     def __post_init__(self) -> None:
+        if not (self.critic_lr >= 0 and math.isfinite(self.critic_lr)):
+            raise ValueError(f"critic_lr {self.critic_lr}: expected >= 0 (0: the actor's lr)")
         if self.rollout_steps < 1 or self.epochs < 1 or self.minibatches < 1:
             raise ValueError(f"rollout_steps {self.rollout_steps}, epochs {self.epochs} and "
                              f"minibatches {self.minibatches} must be >= 1")
@@ -179,6 +186,27 @@ def bootstrap_value(policy: ActiveRIRPolicy, obs: dict[str, np.ndarray], state: 
     return value[0]
 
 
+def make_optimizer(policy: ActiveRIRPolicy, cfg: PPOConfig) -> torch.optim.Adam:
+    """Adam over the policy's trainable parameters; with ``cfg.critic_lr`` the critic's head
+    in a second parameter group at that rate."""
+    params = policy.trainable_parameters()
+    if not cfg.critic_lr:
+        return torch.optim.Adam(params, lr=cfg.lr, eps=cfg.eps)
+    critic = {id(p) for p in policy.critic.parameters()}
+    return torch.optim.Adam([{"params": [p for p in params if id(p) not in critic]},
+                             {"params": [p for p in params if id(p) in critic],
+                              "lr": cfg.critic_lr}], lr=cfg.lr, eps=cfg.eps)
+
+
+def explained_variance(values: torch.Tensor, returns: torch.Tensor, valid: torch.Tensor
+                       ) -> float:
+    """1 - Var(returns - values) / Var(returns) over the valid steps (1: a perfect critic,
+    0: no better than the mean, below 0: worse)."""
+    v, g = values[valid], returns[valid]
+    var = float(g.var(unbiased=False)) if len(g) else 0.0
+    return float("nan") if var == 0 else 1.0 - float((g - v).var(unbiased=False)) / var
+
+
 def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: RolloutBuffer,
                last_value: torch.Tensor, cfg: PPOConfig, info: DistInfo,
                generator: torch.Generator | None = None, critic_only: bool = False
@@ -187,6 +215,7 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
     ``critic_only``: only the critic's head learns, from the value loss (a warm-up)."""
     adv, ret = compute_gae(buf.rewards * cfg.reward_scale, buf.values, buf.dones,
                            last_value, cfg.gamma, cfg.gae_lambda)
+    ev = explained_variance(buf.values, ret, buf.valid)
     valid = buf.valid.to(torch.float32)
     # advantage normalisation over the valid steps of every process (DD-PPO)
     stats = torch.stack([(adv * valid).sum(), (adv * adv * valid).sum(), valid.sum()])
@@ -234,8 +263,10 @@ def ppo_update(policy: ActiveRIRPolicy, opt: torch.optim.Optimizer, buf: Rollout
                          ("losses/entropy", entropy), ("losses/clip_fraction", clip_frac),
                          ("losses/approx_kl", approx_kl), ("losses/grad_norm", grad_norm)):
                 log.setdefault(k, []).append(float(v.detach()))
-    return {k: float(np.mean(v)) for k, v in log.items()}
+    out = {k: float(np.mean(v)) for k, v in log.items()}
+    out["losses/explained_variance"] = ev  # the critic's, on this rollout before the update
+    return out
 
 
 __all__ = ["PPOConfig", "RolloutBuffer", "bootstrap_value", "collect_rollout", "compute_gae",
-           "ppo_update", "record_step"]
+           "explained_variance", "make_optimizer", "ppo_update", "record_step"]

@@ -59,7 +59,18 @@ def observation_signature(env_config: dict[str, Any], input_space: dict[str, Any
             "time_budget", "sample_budget", "pose_noise", "pose_estimate")
     sig: dict[str, Any] = {k: env_config[k] for k in keys if k in env_config}
     sig["inputs"] = {k: [list(shape), str(dtype)] for k, (shape, dtype) in input_space.items()}
-    return _jsonable(sig)
+    return _without_moot_estimate(_jsonable(sig))
+
+
+def _without_moot_estimate(sig: dict[str, Any] | None) -> dict[str, Any] | None:
+    """``sig`` without its pose estimate where there is no pose noise (the estimate is then
+    the reading, whatever it is called; checkpoints before 2026-12-24 recorded it anyway)."""
+    if not sig or "pose_estimate" not in sig:
+        return sig
+    noise = sig.get("pose_noise")
+    if isinstance(noise, dict) and any(noise.values()):
+        return sig
+    return {k: v for k, v in sig.items() if k != "pose_estimate"}
 
 
 def _jsonable(x: Any) -> Any:
@@ -83,7 +94,7 @@ def check_resume(path: str, saved: dict[str, Any], run: dict[str, Any]) -> None:
     if saved.get("reward_config") != run.get("reward_config"):
         problems.append(f"reward config: checkpoint {saved.get('reward_config')}, this run "
                         f"{run.get('reward_config')}")
-    so, ro = saved.get("observation"), run.get("observation")
+    so, ro = (_without_moot_estimate(s.get("observation")) for s in (saved, run))
     if so != ro:
         diff = sorted(k for k in set(so or {}) | set(ro or {})
                       if (so or {}).get(k) != (ro or {}).get(k))
