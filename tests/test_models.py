@@ -536,3 +536,9 @@ def test_renderer_benchmark_times_the_reward_call_by_view_id() -> None:
                 "reward_errors_ms_60q_ctx20", "matmul512_ms", "train_step_ms"):
         assert r[key] > 0, key
     assert r["preset"] == "tiny-lite" and r["naf_fit_steps"] == 2
+    # the level corrector's figures are of the committed one's structure (its route grid)
+    from activerir.models.level import LevelNet, default_level
+
+    committed = LevelNet.load(default_level())[0].config
+    assert r["level_predict_ms_60q_ctx20"] > 0 and r["level_reward_errors_ms_60q_ctx20"] > 0
+    assert r["level_route_res_m"] == committed.route_res

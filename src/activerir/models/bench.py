@@ -120,15 +120,18 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
             LevelConfig,
             LevelCorrectedModel,
             LevelNet,
+            default_level,
             level_features,
         )
 
         grid = CellGrid.for_profile(cfg.spec_profile)
-        # routes and an early head, as level-cpu v2
+        # the committed corrector's structure (routes, their grid, an early head), else v2's
+        committed = default_level()
+        lcfg = (LevelNet.load(committed)[0].config if committed is not None
+                else LevelConfig(routes=True, early_frames=4))
         dim = level_features(grid, ctx, queries, grid.levels(adapter.predict(ctx, queries)),
-                             routes=True)
-        level = LevelCorrectedModel(adapter, LevelNet(dim.shape[1], grid,
-                                                      LevelConfig(routes=True, early_frames=4)))
+                             routes=lcfg.routes, route_res=lcfg.route_res)
+        level = LevelCorrectedModel(adapter, LevelNet(dim.shape[1], grid, lcfg))
         cold_level = _timed(lambda: level.predict(ctx, queries), reps,
                             setup=adapter.clear_cache)
         # and the reward's per-view path through it (LevelViewErrors)
@@ -184,6 +187,7 @@ def bench_renderer(preset: str = "cpu", threads: int = 2, reps: int = 30, batch:
             "level_predict_ms_60q_ctx20": round(cold_level["median"], 2),
             "level_overhead_ms": round(cold_level["median"] - cold["median"], 2),
             "level_reward_errors_ms_60q_ctx20": round(level_reward["median"], 2),
+            "level_route_res_m": lcfg.route_res if lcfg.routes else None,
             "mean_echo_predict_ms": round(base["median"], 3),
             "matmul512_ms": round(matmul["median"], 3),
             "predict_ratio_vs_matmul512": round(cold["median"] / max(matmul["median"], 1e-6), 1),
