@@ -131,3 +131,26 @@ def test_a_mirrored_scene_is_the_mirror_images_views_and_mirrors_back(tiny_data,
         return route_lengths(s.echo_poses[idx], scan, s.eval_src, s.eval_rcv)
 
     assert np.abs(routes(m) - routes(d)).max() < 0.75
+
+
+def test_a_split_streams_scene_by_scene_and_a_missing_file_stops_it_first(tiny_root,
+                                                                         tmp_path) -> None:
+    """``iter_split`` (what fit-level reads its scenes with) gives the scenes of
+    ``load_split`` one at a time; with one file missing it fails before loading any."""
+    import shutil
+
+    from activerir.data.build import iter_split, load_split, split_dir
+
+    whole = load_split("train", "tiny", tiny_root)
+    streamed = list(iter_split("train", "tiny", tiny_root))
+    assert [d.scene_id for d in streamed] == [d.scene_id for d in whole] and len(whole) > 1
+    np.testing.assert_array_equal(streamed[-1].pool_wave, whole[-1].pool_wave)
+    src = split_dir(tiny_root, "tiny", "train")
+    dst = split_dir(tmp_path, "tiny", "train")
+    shutil.copytree(src, dst)
+    last = sorted(dst.glob("*.npz"))[-1]
+    last.unlink()
+    it = iter_split("train", "tiny", tmp_path)
+    with pytest.raises(FileNotFoundError, match=f"{last.name} is missing; run: activerir "
+                                                "build-data"):
+        next(it)

@@ -13,7 +13,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict
 from pathlib import Path
 
@@ -276,18 +276,25 @@ def ensure_scene(split: str, scene_id: str, profile: str = "cpu", root: str | Pa
 def load_split(split: str, profile: str = "cpu", root: str | Path = "data",
                num_scenes: int | None = None) -> list[SceneData]:
     """Load a built split; a clear error says how to build it if it is missing or stale."""
+    return list(iter_split(split, profile, root, num_scenes))
+
+
+def iter_split(split: str, profile: str = "cpu", root: str | Path = "data",
+               num_scenes: int | None = None) -> Iterator[SceneData]:
+    """The scenes of :func:`load_split`, loaded one at a time (a consumer that keeps none
+    holds one scene in memory, not the split); every file is checked to exist before the
+    first is loaded, so a missing one stops the work before it starts."""
     prof = get_data_profile(profile)
     n = num_scenes if num_scenes is not None else prof.scenes_in(split)
     specs = split_specs(split, n, tiny=prof.tiny_scenes)
     out_dir = split_dir(root, prof.name, split)
     hint = f"run: activerir build-data --split {split} --profile {prof.name} --root {root}"
-    scenes = []
-    for spec in specs:
-        path = out_dir / f"{spec.name}.npz"
+    paths = [out_dir / f"{spec.name}.npz" for spec in specs]
+    for path in paths:
         if not path.exists():
             raise FileNotFoundError(f"{path} is missing; {hint}")
+    for spec, path in zip(specs, paths, strict=True):
         try:
-            scenes.append(SceneData.load(path, cfg_hash=config_hash(scene_config(spec, prof))))
+            yield SceneData.load(path, cfg_hash=config_hash(scene_config(spec, prof)))
         except StaleFileError as exc:
             raise StaleFileError(f"{exc}; {hint}") from exc
-    return scenes

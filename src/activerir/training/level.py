@@ -117,7 +117,8 @@ def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
 def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     from tqdm import tqdm
 
-    from activerir.data.build import load_split
+    from activerir.data.build import iter_split, split_dir
+    from activerir.data.profiles import get_data_profile
     from activerir.models.acoustic import acoustic_model_from_spec
 
     if not (a.max_gain > 0 and np.isfinite(a.max_gain)):
@@ -125,16 +126,25 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     if not (np.isfinite(a.route_res) and 0.05 <= a.route_res <= 1.0):
         raise ValueError(f"--route-res {a.route_res}: expected a grid cell of 0.05 to 1 m")
     t0 = time.perf_counter()
-    scenes = load_split(a.split, a.profile, a.root, a.num_scenes)
-    prof = scenes[0].spec_profile
-    base = acoustic_model_from_spec(a.model, prof)
-    grid = CellGrid.for_profile(prof)
-    parts = []
-    for si, d in enumerate(tqdm(scenes, desc="level examples", unit="scene",
+    # one scene in memory at a time: the examples are what is kept (168 cpu scenes loaded
+    # at once took 17 GB)
+    n_scenes = (a.num_scenes if a.num_scenes is not None
+                else get_data_profile(a.profile).scenes_in(a.split))
+    scenes = iter_split(a.split, a.profile, a.root, a.num_scenes)
+    parts, base, grid, count = [], None, None, 0
+    for si, d in enumerate(tqdm(scenes, desc="level examples", unit="scene", total=n_scenes,
                                 disable=not a.progress)):
+        if base is None:
+            base = acoustic_model_from_spec(a.model, d.spec_profile)
+            grid = CellGrid.for_profile(d.spec_profile)
         parts.append(scene_examples(d, si, base, grid, a))
         if a.mirror:  # the mirror-image scene: other contexts, ears and headings swapped
             parts.append(scene_examples(d.mirrored(), MIRROR_STREAM + si, base, grid, a))
+        count += 1
+        del d
+    if base is None:
+        raise FileNotFoundError("fit-level: no scenes in "
+                                f"{split_dir(a.root, a.profile, a.split)}")
     x, pred_lv, gt_lv, mask, clean, pred_early, gt_early = (
         np.concatenate(p) for p in zip(*parts, strict=True))
     t_data = time.perf_counter() - t0
@@ -147,9 +157,10 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
                        progress=a.progress)
     net.round_weights()  # scored as saved
     t_fit = time.perf_counter() - t0 - t_data
-    val = load_split(a.val_split, a.profile, a.root, a.val_scenes)
-    vx, vp, vg, vm, vc, vpe, vge = (np.concatenate(p) for p in zip(
-        *[scene_examples(d, 1000 + si, base, grid, a) for si, d in enumerate(val)], strict=True))
+    val = [scene_examples(d, 1000 + si, base, grid, a) for si, d in
+           enumerate(iter_split(a.val_split, a.profile, a.root, a.val_scenes))]
+    n_val = len(val)
+    vx, vp, vg, vm, vc, vpe, vge = (np.concatenate(p) for p in zip(*val, strict=True))
     vx, vp, vg, vm = (torch.as_tensor(v) for v in (vx, vp, vg, vm))
     area = torch.as_tensor(np.outer(np.diff(grid.f_edges), np.diff(grid.t_edges)),
                            dtype=torch.float32)
@@ -166,11 +177,11 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
             scores.update({f"early_l1_{k}": float((v - gt).abs().mean()) for k, v in (
                 ("uncorrected", torch.as_tensor(vpe)), ("cells", cells), ("corrected", full))})
     report = {
-        "args": asdict(a), "scenes": len(scenes), "examples": len(x), "features": x.shape[1],
+        "args": asdict(a), "scenes": count, "examples": len(x), "features": x.shape[1],
         "grid": asdict(grid), "seconds": {"examples": t_data, "fit": t_fit},
-        "val": {"scenes": len(val), "examples": len(vx), **scores},
+        "val": {"scenes": n_val, "examples": len(vx), **scores},
     }
-    net.save(a.out, {"base": a.model, "split": a.split, "scenes": len(scenes),
+    net.save(a.out, {"base": a.model, "split": a.split, "scenes": count,
                      "report": {k: v for k, v in report.items() if k != "args"}})
     from activerir.io import write_json_atomic
 
