@@ -114,6 +114,19 @@ def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
     return tuple(np.concatenate(v) for v in (xs, ps, gs, ms, cs, pe, ge))
 
 
+def _concatenated(parts: list[tuple[np.ndarray, ...]]) -> list[np.ndarray]:
+    """The scenes' example arrays joined field by field, each scene's part of a field let go
+    as soon as it is joined (``parts`` is emptied): the peak is the examples plus one field,
+    not twice the examples."""
+    fields = [list(f) for f in zip(*parts, strict=True)]
+    parts.clear()
+    out = []
+    for f in fields:
+        out.append(np.concatenate(f))
+        f.clear()
+    return out
+
+
 def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     from tqdm import tqdm
 
@@ -145,8 +158,7 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     if base is None:
         raise FileNotFoundError("fit-level: no scenes in "
                                 f"{split_dir(a.root, a.profile, a.split)}")
-    x, pred_lv, gt_lv, mask, clean, pred_early, gt_early = (
-        np.concatenate(p) for p in zip(*parts, strict=True))
+    x, pred_lv, gt_lv, mask, clean, pred_early, gt_early = _concatenated(parts)
     t_data = time.perf_counter() - t0
     cfg = LevelConfig(hidden=a.hidden, epochs=a.epochs, seed=a.seed, first_band=a.first_band,
                       routes=a.routes, early_frames=a.early_frames, max_gain=a.max_gain,
