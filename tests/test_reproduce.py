@@ -62,6 +62,9 @@ def test_quick_report_has_both_tables_figures_and_claims(tiny_root, tmp_path, ca
     assert "## Pose and actuation noise" in text and nz["noise"]["actuation_xy"] > 0
     assert nz["paired"]["episodes"] == res["episodes_per_agent"]
     assert nz["paired"]["mean"] == pytest.approx(nz["noisy"] - nz["clean"])
+    # the whole system: the lattice estimate, the renderer given the agent's own poses
+    assert nz["pose_estimate"] == "lattice" and nz["context_poses"] == "reading"
+    assert "its lattice estimate, the renderer given those poses" in text
     # best and worst episodes drawn; run again, each repeats the evaluation's episode
     pics = res["episode_pictures"]
     assert set(pics) == {"best", "worst"}
