@@ -203,9 +203,10 @@ def test_predicted_energy_map_follows_the_engines(explored_full: Path, tmp_path:
     assert np.corrcoef(d, pred)[0, 1] < -0.5 and np.corrcoef(d, eng)[0, 1] < -0.5
     # Acceptance 3, over every node of the graph as the source: a single map's r is too close to
     # 0.9 for some sources to bound each one, so the bounds are on the median map and on three
-    # quarters of the maps at 0.85. Measured with level-cpu v2 over 8 independent draws of all
-    # 19 maps (two engine threads): median 0.947 to 0.959, every map at 0.869 or more (level-cpu
-    # v1, 22 draws: median 0.886 to 0.909, every map at 0.75 or more).
+    # quarters of the maps at 0.85. Measured with level-cpu v3 over 3 independent draws of all
+    # 19 maps (two engine threads): median 0.945 to 0.960, 95 to 100% of the maps at 0.85 or
+    # more, every map at 0.823 or more (v2, 8 draws: median 0.947 to 0.959, every map at 0.869
+    # or more; v1, 22 draws: median 0.886 to 0.909, every map at 0.75 or more).
     every = summary["every_source"]
     assert every["sources"] == every["scored"] == 19, every
     assert every["median"] >= 0.9, every
@@ -214,9 +215,11 @@ def test_predicted_energy_map_follows_the_engines(explored_full: Path, tmp_path:
 
 def test_the_demos_energy_map_follows_the_engine_within_6_db(room) -> None:
     """``make demo``'s map (this context: the committed policy's 10 samples; the source at the
-    node nearest the samples' centre): Pearson r 0.916 to 0.964 and every node within 4.83 to
-    5.07 dB of the engine's over 20 independent draws with level-cpu v2 (level-cpu v1: r
-    0.91, and about 17 dB low in the room sampled twice with the FS-RIR alone)."""
+    node nearest the samples' centre). Over 20 independent draws (two engine threads) with
+    level-cpu v3: Pearson r 0.898 to 0.949 and the worst node 4.58 to 6.23 dB off, so both
+    bounds are inside the spread and hold on this seeded draw only (one engine thread); with
+    level-cpu v2 r 0.916 to 0.964 and 4.83 to 5.07 dB (level-cpu v1: r 0.91, and about 17 dB
+    low in the room sampled twice with the FS-RIR alone)."""
     from activerir.product.acoustic_map import compute_map
 
     centre = room.context.poses[:, :2].mean(axis=0)

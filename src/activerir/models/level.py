@@ -40,6 +40,7 @@ from torch import nn
 
 from activerir.acoustics.spectrogram import SpecProfile, get_profile
 from activerir.data.acoustic_model import AcousticModel, Context, Queries
+from activerir.models.freespace import RES_M
 
 #: frame-band edges in milliseconds (the last band runs to the end)
 TIME_EDGES_MS = (0.0, 15.5, 31.0, 62.0, 124.0, 248.0)
@@ -56,7 +57,7 @@ LEVEL_FORMAT_VERSION = 2  # 2: the features of the echoes whose views saw the qu
 #: frames an early head corrects bin by bin (31 ms: the direct sound, first reflections)
 EARLY_FRAMES = 4
 #: the route search's floor grid cell (m) unless a corrector's config says otherwise
-ROUTE_RES_M = 0.25
+ROUTE_RES_M = RES_M
 #: the committed corrector's file name under the weights folder
 LEVEL_WEIGHTS_NAME = "level-cpu.pt"
 

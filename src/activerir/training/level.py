@@ -25,6 +25,7 @@ from activerir.data.acoustic_model import AcousticModel, Queries
 from activerir.data.contexts import context_from_indices, echo_mags
 from activerir.data.scene_data import SceneData
 from activerir.models.level import (
+    ROUTE_RES_M,
     CellGrid,
     LevelConfig,
     LevelNet,
@@ -69,7 +70,7 @@ class FitLevelArgs:
     routes: bool = True  # features of the room source and receiver share, and of the route
     early_frames: int = 4  # first frames also corrected bin by bin (0: cells only)
     max_gain: float = 3.0  # |log gain| cap of the cells and of the early head (3: a factor 20)
-    route_res: float = 0.25  # the route search's floor grid cell (m): coarser is faster
+    route_res: float = ROUTE_RES_M  # the route search's floor grid cell (m): coarser is faster
     mirror: bool = False  # also fit on each scene's mirror image (SceneData.mirrored)
     seed: int = 0  # contexts, query subsets, initialisation
     out: str = "runs/level/level.pt"  # the fitted corrector (a JSON report beside it)
