@@ -270,3 +270,51 @@ def load_split_tiny(root):
     from activerir.data.build import load_split
 
     return load_split("val", "tiny", root)[0]
+
+
+def test_fit_level_examples_cache_is_reused_and_rebuilt_when_stale(tiny_root, tmp_path) -> None:
+    """``--examples-cache``: a second fit reads every scene's examples back (the same
+    corrector, the first run's example seconds carried into its card), a corrupt archive or
+    one made with other example settings is computed again, and network settings alone do
+    not invalidate it."""
+    import json
+
+    from activerir.io import read_header
+    from activerir.training.level import FitLevelArgs, run_fit_level
+
+    def weights(name: str) -> list[torch.Tensor]:  # the file's meta holds the run's seconds
+        return list(LevelNet.load(tmp_path / name)[0].state_dict().values())
+
+    def same(a: str, b: str) -> bool:
+        return all(torch.equal(x, y) for x, y in zip(weights(a), weights(b), strict=True))
+
+    cache = tmp_path / "examples"
+    args = dict(profile="tiny", root=str(tiny_root), contexts_per_scene=2, sizes=(5,),
+                pool_queries=10, hidden=16, epochs=1, route_res=0.4, progress=False,
+                examples_cache=str(cache))
+    first = run_fit_level(FitLevelArgs(out=str(tmp_path / "a.pt"), **args))
+    files = sorted(cache.glob("*.npz"))
+    assert [f.stem.split("-")[1] for f in files] == ["train", "train", "val"]
+    assert first["seconds"]["examples_kept"] == 0.0
+    stamps = {f: f.stat().st_mtime_ns for f in files}
+    second = run_fit_level(FitLevelArgs(out=str(tmp_path / "b.pt"), **args))
+    assert same("a.pt", "b.pt")
+    assert second["val"] == first["val"]
+    assert {f: f.stat().st_mtime_ns for f in files} == stamps  # read, not written
+    assert second["seconds"]["examples_kept"] > 0
+    card = json.loads((tmp_path / "b.card.json").read_text())
+    assert card["seconds"]["examples_kept"] == second["seconds"]["examples_kept"]
+    # a wider network reuses them too
+    run_fit_level(FitLevelArgs(out=str(tmp_path / "c.pt"), **{**args, "hidden": 32}))
+    assert {f: f.stat().st_mtime_ns for f in files} == stamps
+    # a corrupt archive is recomputed (and the fit is the same as from scratch)
+    files[0].write_bytes(b"not an archive")
+    run_fit_level(FitLevelArgs(out=str(tmp_path / "d.pt"), **args))
+    assert read_header(files[0])["kind"] == "level-examples"
+    assert same("d.pt", "a.pt")
+    # other example settings: every archive is stale and computed again
+    keys = {f: read_header(f)["config_hash"] for f in files}
+    other = run_fit_level(FitLevelArgs(out=str(tmp_path / "e.pt"), **{**args,
+                                                                        "pool_queries": 12}))
+    assert all(read_header(f)["config_hash"] != keys[f] for f in files)
+    assert other["examples"] != first["examples"]

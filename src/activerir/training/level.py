@@ -8,10 +8,16 @@ learns each cell's log gain by minimising the STFT L1 between cell means
 from, so those cells learn from the low-noise targets only. Its error on the validation split
 (``--val-split``), uncorrected and corrected, is printed and kept beside the weights with a
 card; ``activerir eval-headroom --model PATH`` scores the corrected renderer by frame band.
+
+With ``--examples-cache DIR`` each scene's examples are kept there (one archive per scene,
+keyed by the scene's data, the base renderer's file and every setting that decides them), so
+that a refit with other network settings, or one over more scenes, computes only what is new,
+and an interrupted fit resumes where it stopped; a stale or corrupt archive is recomputed.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import time
 from dataclasses import asdict, dataclass
@@ -74,6 +80,7 @@ class FitLevelArgs:
     mirror: bool = False  # also fit on each scene's mirror image (SceneData.mirrored)
     seed: int = 0  # contexts, query subsets, initialisation
     out: str = "runs/level/level.pt"  # the fitted corrector (a JSON report beside it)
+    examples_cache: str = ""  # folder keeping each scene's examples for the next fit ("": none)
     progress: bool = True  # show progress bars
 
 
@@ -115,6 +122,59 @@ def scene_examples(d: SceneData, si: int, base: AcousticModel, grid: CellGrid,
     return tuple(np.concatenate(v) for v in (xs, ps, gs, ms, cs, pe, ge))
 
 
+#: what an examples archive holds (bump when :func:`scene_examples` changes what it returns)
+EXAMPLES_KIND, EXAMPLES_VERSION = "level-examples", 1
+#: the fit settings that decide a scene's examples (the rest only shape the network)
+EXAMPLE_ARGS = ("contexts_per_scene", "sizes", "pool_queries", "clean_early", "routes",
+                "early_frames", "route_res", "seed")
+EXAMPLE_FIELDS = ("x", "pred_lv", "gt_lv", "mask", "clean", "pred_early", "gt_early")
+
+
+def examples_key(d: SceneData, stream: int, a: FitLevelArgs, base_digest: str) -> str:
+    """The config hash of one scene's examples: the scene's data (its build's config hash and
+    a digest of its ground truth, which a rebuild renders anew), the context draws' stream,
+    the base renderer's file and the settings of :data:`EXAMPLE_ARGS`."""
+    from activerir.io import config_hash
+    from activerir.models.level import LEVEL_FORMAT_VERSION
+
+    truth = hashlib.sha256(np.ascontiguousarray(d.eval_mag_a).tobytes()).hexdigest()[:16]
+    return config_hash({
+        "examples": EXAMPLES_VERSION, "features": LEVEL_FORMAT_VERSION,
+        "scene": d.scene_id, "scene_config": d.meta.get("config_hash"), "truth": truth,
+        "stream": stream, "base": base_digest,
+        "args": {k: getattr(a, k) for k in EXAMPLE_ARGS}})
+
+
+def cached_scene_examples(d: SceneData, stream: int, base: AcousticModel, grid: CellGrid,
+                          a: FitLevelArgs, base_digest: str, tag: str = ""
+                          ) -> tuple[tuple[np.ndarray, ...], float]:
+    """:func:`scene_examples`, kept in ``a.examples_cache`` as ``<scene><tag>.npz`` (written
+    atomically; one whose key differs, or that cannot be read, is computed again), and the
+    seconds computing it took if it was read from there (0 if computed now): the earlier
+    compute the fit's card adds up."""
+    from activerir.io import StaleFileError, load_archive, save_archive
+
+    if not a.examples_cache:
+        return scene_examples(d, stream, base, grid, a), 0.0
+    key = examples_key(d, stream, a, base_digest)
+    path = Path(a.examples_cache) / f"{d.scene_id}{tag}.npz"
+    try:
+        arrays, header = load_archive(path, kind=EXAMPLES_KIND, version=EXAMPLES_VERSION,
+                                      cfg_hash=key)
+        return (tuple(arrays[f] for f in EXAMPLE_FIELDS),
+                float(header["meta"]["seconds"]))
+    except (FileNotFoundError, StaleFileError, KeyError, TypeError, ValueError):
+        pass
+    t0 = time.perf_counter()
+    out = scene_examples(d, stream, base, grid, a)
+    seconds = time.perf_counter() - t0
+    Path(a.examples_cache).mkdir(parents=True, exist_ok=True)
+    save_archive(path, dict(zip(EXAMPLE_FIELDS, out, strict=True)),
+                 {"scene": d.scene_id, "stream": stream, "seconds": seconds},
+                 kind=EXAMPLES_KIND, version=EXAMPLES_VERSION, cfg_hash=key)
+    return out, 0.0
+
+
 def _concatenated(parts: list[tuple[np.ndarray, ...]]) -> list[np.ndarray]:
     """The scenes' example arrays joined field by field, each scene's part of a field let go
     as soon as it is joined (``parts`` is emptied): the peak is the examples plus one field,
@@ -133,7 +193,7 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
 
     from activerir.data.build import iter_split, split_dir
     from activerir.data.profiles import get_data_profile
-    from activerir.models.acoustic import acoustic_model_from_spec
+    from activerir.models.acoustic import acoustic_model_from_spec, renderer_digest
 
     if not (a.max_gain > 0 and np.isfinite(a.max_gain)):
         raise ValueError(f"--max-gain {a.max_gain}: expected a positive number")
@@ -145,15 +205,21 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     n_scenes = (a.num_scenes if a.num_scenes is not None
                 else get_data_profile(a.profile).scenes_in(a.split))
     scenes = iter_split(a.split, a.profile, a.root, a.num_scenes)
-    parts, base, grid, count = [], None, None, 0
+    parts, base, grid, count, kept = [], None, None, 0, 0.0
+    base_digest = renderer_digest(a.model) or a.model
     for si, d in enumerate(tqdm(scenes, desc="level examples", unit="scene", total=n_scenes,
                                 disable=not a.progress)):
         if base is None:
             base = acoustic_model_from_spec(a.model, d.spec_profile)
             grid = CellGrid.for_profile(d.spec_profile)
-        parts.append(scene_examples(d, si, base, grid, a))
+        part, seconds = cached_scene_examples(d, si, base, grid, a, base_digest)
+        parts.append(part)
+        kept += seconds
         if a.mirror:  # the mirror-image scene: other contexts, ears and headings swapped
-            parts.append(scene_examples(d.mirrored(), MIRROR_STREAM + si, base, grid, a))
+            part, seconds = cached_scene_examples(d.mirrored(), MIRROR_STREAM + si, base,
+                                                  grid, a, base_digest, tag="-mirror")
+            parts.append(part)
+            kept += seconds
         count += 1
         del d
     if base is None:
@@ -170,7 +236,7 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
                        progress=a.progress)
     net.round_weights()  # scored as saved
     t_fit = time.perf_counter() - t0 - t_data
-    val = [scene_examples(d, 1000 + si, base, grid, a) for si, d in
+    val = [cached_scene_examples(d, 1000 + si, base, grid, a, base_digest)[0] for si, d in
            enumerate(iter_split(a.val_split, a.profile, a.root, a.val_scenes))]
     n_val = len(val)
     vx, vp, vg, vm, vc, vpe, vge = (np.concatenate(p) for p in zip(*val, strict=True))
@@ -191,7 +257,8 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
                 ("uncorrected", torch.as_tensor(vpe)), ("cells", cells), ("corrected", full))})
     report = {
         "args": asdict(a), "scenes": count, "examples": len(x), "features": x.shape[1],
-        "grid": asdict(grid), "seconds": {"examples": t_data, "fit": t_fit},
+        "grid": asdict(grid), "seconds": {"examples": t_data, "fit": t_fit,
+                                             "examples_kept": kept},
         "val": {"scenes": n_val, "examples": len(vx), **scores},
     }
     net.save(a.out, {"base": a.model, "split": a.split, "scenes": count,
@@ -237,7 +304,10 @@ def write_card(a: FitLevelArgs, report: dict[str, object]) -> None:
                  f"{1e3 * val['early_l1_cells']:.3f} with the cells' gains, "
                  f"{1e3 * val['early_l1_corrected']:.3f} with the early head"
                  if "early_l1_corrected" in val else ""),
-             f"- compute: {sum(report['seconds'].values()):.0f} s on the CPU"]  # type: ignore
+             f"- compute: {sum(report['seconds'].values()):.0f} s on the CPU"  # type: ignore
+             + (f" ({report['seconds']['examples_kept']:.0f} s of it for the examples read "  # type: ignore
+                f"back from {a.examples_cache}, when they were computed)"
+                if report["seconds"]["examples_kept"] else "")]  # type: ignore
     write_text_atomic(out.with_suffix(".card.md"), "\n".join(lines) + "\n")
 
 
