@@ -104,6 +104,11 @@ def test_privileged_oracle_follows_frontier_and_reads_the_ground_truth(tiny_root
     assert [e["curve"] for e in front] != [e["curve"] for e in orac]
     with pytest.raises(ValueError, match="agent 'oracl'"):
         evaluate_agents(_args(tiny_root, agents="oracl"), progress=False)
+    # oracle-reach walks where it samples best: its budget spent, no move into a wall
+    reach = evaluate_agents(_args(tiny_root, agents="oracle-reach", time_budget=30,
+                                  sample_budget=4), progress=False)
+    for e in reach["agents"]["oracle-reach"]["episodes"]:
+        assert e["samples"] == 4 and e["collisions"] == 0
 
 
 def test_agents_of_the_same_episodes_are_reused_and_stale_ones_run_again(tiny_root,

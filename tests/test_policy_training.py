@@ -366,6 +366,60 @@ def test_oracle_teacher_samples_where_the_error_drops_and_needs_ground_truth(tin
         st.scene.meta.pop("clean_renders")
 
 
+def test_reach_teacher_walks_to_the_best_view_within_reach(tiny_root) -> None:
+    """``reach`` spends its budget in time, never samples a view twice, and each target it
+    walks to is the view within reach whose sample lowers the reward queries' error most."""
+    from activerir.training.imitation import make_teacher
+
+    env, model = _teacher_env(tiny_root, num_envs=2)
+    teacher = make_teacher("reach", env, model, seed=0)
+    assert teacher.gap == 12 // 3
+    core = env.core
+    obs, infos = env.reset(seed=0)
+    chosen = []
+    for _ in range(12):
+        before = teacher.target.copy()
+        obs, _, _, trunc, infos = env.step(teacher.act(obs, infos))
+        for i in range(2):
+            if teacher.target[i] >= 0 and teacher.target[i] != before[i]:
+                chosen.append((i, int(teacher.target[i]), core.context[i, :core.taken[i]].copy(),
+                               int(core.path[i, core.t[i] - 1])))
+    assert trunc.all() and (infos["context_count"] == 3).all()  # it spent its budget
+    for i in range(2):
+        ctx = core.context[i, :3].tolist()
+        assert len(set(ctx)) == 3  # no view twice
+    assert chosen, "the teacher never walked anywhere"
+    # replay one choice: from the view it chose at, the target beats every view in reach
+    i, target, ctx, at = chosen[0]
+    reach = teacher.paths(at, teacher.gap - 1)
+    assert target in reach and target not in ctx.tolist()
+    errs = {}
+    for v in reach:
+        if v in ctx.tolist():
+            continue
+        pred = model.predict(_context_with(core, i, ctx, v), _reward_queries(core, i))
+        errs[v] = float(np.abs(np.asarray(pred) - _reward_targets(core, i)).mean())
+    assert errs[target] == min(errs.values())
+    with pytest.raises(ValueError, match="teacher 'reach' needs the reward renderer"):
+        make_teacher("reach", env, None)
+
+
+def _context_with(core, row, views, extra):
+    scene_index = int(core.scene[row])
+    return core._context_of_views(scene_index, np.append(views, extra))
+
+
+def _reward_queries(core, row):
+    from activerir.data.acoustic_model import Queries
+
+    st = core.tables.scenes[core.scene[row]]
+    return Queries(st.query_src, st.query_rcv)
+
+
+def _reward_targets(core, row):
+    return core.tables.scenes[core.scene[row]].query_mag
+
+
 def test_imitate_then_init_from_then_ppo(tiny_root, tmp_path) -> None:
     bc = train_policy(_args(tiny_root, tmp_path / "bc", preset="tiny", imitate="frontier",
                             updates=3, rollout_steps=11))

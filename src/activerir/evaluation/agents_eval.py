@@ -36,7 +36,7 @@ REPORT_FORMAT_VERSION = 1
 class EvalAgentsArgs:
     """activerir eval-agents"""
 
-    agents: str = "all"  # baselines (all: every one), policy .pt files, oracle; comma-separated
+    agents: str = "all"  # baselines (all: every one), policy .pt, oracle, oracle-reach; a,b,...
     split: str = "test"  # split whose scenes the episodes run on
     episodes_per_scene: int = 4  # seeded episodes per scene
     model: str = "default"  # renderer: default (committed level-cpu), nearest, or a .pt
@@ -62,15 +62,22 @@ ORACLE = "oracle"
 error on the reward queries drops most, reading their ground truth (the imitation teacher of
 :mod:`activerir.training.imitation`). Not a baseline of the paper: an upper reference for
 what choosing *when* to sample along frontier's path is worth."""
+REACH = "oracle-reach"
+"""Agent name of the privileged teacher ``reach``: walks to the view within reach whose sample
+lowers that error most (:class:`~activerir.training.imitation.ReachTeacher`): an upper
+reference for what choosing *where* to sample is worth."""
+PRIVILEGED = {ORACLE: "oracle", REACH: "reach"}  # agent name -> imitation teacher
 
 
 class _PrivilegedOracle:
-    """The imitation teacher ``oracle`` acting in a single environment."""
+    """A privileged imitation teacher (:data:`PRIVILEGED`) acting in a single environment."""
 
-    def __init__(self, env: ActiveAcousticSamplingEnv, model: AcousticModel, seed: int) -> None:
-        from activerir.training.imitation import OracleTeacher
+    def __init__(self, env: ActiveAcousticSamplingEnv, model: AcousticModel, seed: int,
+                 name: str = ORACLE) -> None:
+        from activerir.training.imitation import OracleTeacher, ReachTeacher
 
-        self.teacher = OracleTeacher(env.core, model, seed)
+        kind = OracleTeacher if PRIVILEGED[name] == "oracle" else ReachTeacher
+        self.teacher = kind(env.core, model, seed)
 
     def act(self, obs: dict[str, Any], info: dict[str, Any] | None = None) -> int:
         batched = {k: np.asarray(v)[None] for k, v in obs.items()}
@@ -78,11 +85,11 @@ class _PrivilegedOracle:
 
 
 def expand_eval_agents(spec: str) -> list[str]:
-    """:func:`~activerir.agents.expand_agents` plus the privileged :data:`ORACLE`."""
+    """:func:`~activerir.agents.expand_agents` plus the privileged ones (:data:`PRIVILEGED`)."""
     items = spec.split(",")
-    rest = ",".join(i for i in items if i != ORACLE)
+    rest = ",".join(i for i in items if i not in PRIVILEGED)
     names = expand_agents(rest) if rest else []
-    return names + [ORACLE] * (ORACLE in items)
+    return names + [p for p in PRIVILEGED if p in items]
 
 
 def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int,
@@ -91,7 +98,7 @@ def run_agent_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int
     """One seeded episode; its return, samples, explored area, collisions and error curve
     (``curve[t]``: the error after t steps, t = 0..T), the renderer given the samples' true
     poses or (``context_poses="reading"``) the agent's estimates of them."""
-    agent = (_PrivilegedOracle(env, model, seed) if agent_name == ORACLE
+    agent = (_PrivilegedOracle(env, model, seed, agent_name) if agent_name in PRIVILEGED
              else make_agent(agent_name, env.config, seed=seed))
     obs, info = env.reset(seed=seed, options={"scene_id": scene_id})
     ret, collisions, truncated = 0.0, 0, False

@@ -15,6 +15,10 @@ PPO). Teachers:
   L(context) - L(context + this view); it samples when the gain is at least the mean gain it
   has seen this episode (at least ``T / 2N`` steps after its last sample), or when it must to
   spend its budget. One renderer call per episode and step: slower than PPO's rollouts.
+- ``reach``: chooses *where* to sample as well (privileged, as ``oracle``): after each sample
+  it scores every view it can walk to before its next sample is due by the same gain, walks
+  to the best by a shortest motion sequence and samples there (:class:`ReachTeacher`). One
+  renderer call per view within reach per sample.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from activerir.models.policy import ActiveRIRPolicy
 from activerir.training.distributed import DistInfo, average_gradients
 from activerir.training.ppo import OnStep, PPOConfig, RolloutBuffer, record_step
 
-TEACHERS = ("frontier", "oracle")
+TEACHERS = ("frontier", "oracle", "reach")
 
 
 def _frontier(cfg: Any, seed: int | None) -> Any:
@@ -50,23 +54,43 @@ def _frontier(cfg: Any, seed: int | None) -> Any:
                           map_size=cfg.map_size)
 
 
+def _check_privileged(core: EpisodeBatch, model: Any, name: str) -> None:
+    """ValueError unless every scene has the reward queries' low-noise ground truth and a
+    reward renderer is given: what a privileged teacher measures its gains with."""
+    for st in core.tables.scenes:
+        renders = int(st.scene.meta.get("clean_renders", 0))
+        if renders < 1 or not np.isfinite(st.query_mag).all():
+            raise ValueError(
+                f"teacher {name!r} reads the low-noise ground truth of the reward queries "
+                f"(eval_mag_a / eval_mag_b, clean_renders >= 1), which scene "
+                f"{st.scene.scene_id} lacks (clean_renders = {renders}): rebuild the "
+                "dataset with activerir build-data, or imitate 'frontier'")
+    if model is None:
+        raise ValueError(f"teacher {name!r} needs the reward renderer (--model) to measure "
+                         "where the error drops")
+
+
+def _context_errors(core: EpisodeBatch, model: Any, row: int,
+                    extra_view: int | None = None) -> np.ndarray:
+    """(K,) errors on episode ``row``'s reward queries given its context (plus
+    ``extra_view``), by ``model``: through the reward's per-view path when it is the reward's
+    renderer."""
+    from activerir.data.acoustic_model import Queries
+
+    if model is core.model:
+        return core.context_errors(row, extra_view)
+    st = core.tables.scenes[core.scene[row]]
+    pred = model.predict(core.context_of(row, extra_view), Queries(st.query_src, st.query_rcv))
+    return query_errors(np.asarray(pred, np.float32), st.query_mag)
+
+
 class OracleTeacher:
     """Frontier motions; samples where the error on the reward queries drops most (privileged:
     reads the vector env's episode state and the queries' ground truth)."""
 
     def __init__(self, core: EpisodeBatch, model: Any, seed: int | None = None) -> None:
         cfg = core.cfg
-        for st in core.tables.scenes:
-            renders = int(st.scene.meta.get("clean_renders", 0))
-            if renders < 1 or not np.isfinite(st.query_mag).all():
-                raise ValueError(
-                    f"teacher 'oracle' reads the low-noise ground truth of the reward queries "
-                    f"(eval_mag_a / eval_mag_b, clean_renders >= 1), which scene "
-                    f"{st.scene.scene_id} lacks (clean_renders = {renders}): rebuild the "
-                    "dataset with activerir build-data, or imitate 'frontier'")
-        if model is None:
-            raise ValueError("teacher 'oracle' needs the reward renderer (--model) to measure "
-                             "where the error drops")
+        _check_privileged(core, model, "oracle")
         self.core, self.model = core, model
         self.frontier = _frontier(cfg, seed)
         b = core.num_envs
@@ -75,14 +99,7 @@ class OracleTeacher:
         self.min_gap = max(1, cfg.time_budget // (2 * cfg.sample_budget))
 
     def _errors(self, row: int, extra_view: int) -> np.ndarray:
-        from activerir.data.acoustic_model import Queries
-
-        if self.model is self.core.model:  # the reward's renderer: its per-view path
-            return self.core.context_errors(row, extra_view)
-        st = self.core.tables.scenes[self.core.scene[row]]
-        pred = self.model.predict(self.core.context_of(row, extra_view),
-                                  Queries(st.query_src, st.query_rcv))
-        return query_errors(np.asarray(pred, np.float32), st.query_mag)
+        return _context_errors(self.core, self.model, row, extra_view)
 
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
         motion = np.asarray(self.frontier.act(obs, info)) // 2
@@ -112,6 +129,92 @@ class OracleTeacher:
         return 2 * motion + sample
 
 
+class ReachTeacher:
+    """Walks to the view within reach whose sample lowers the error on the reward queries most,
+    and samples there (privileged: reads the vector env's episode state, its motion table and
+    the queries' ground truth).
+
+    The first sample is taken at the start. A sample's step turns left (it cannot collide);
+    from the view it reaches, every view at most ``gap - 1`` motions away (``gap = T // N``:
+    the cadence that spends the budget; breadth first over the motion table, blocked moves
+    left out) that is not in the context yet is scored by L(context) - L(context + view), and
+    the best is walked to along a shortest motion sequence (a deviation, under actuation
+    noise, is re-planned from the view reached). With no sample left it turns in place.
+    """
+
+    def __init__(self, core: EpisodeBatch, model: Any, seed: int | None = None) -> None:
+        _check_privileged(core, model, "reach")
+        self.core, self.model = core, model
+        cfg = core.cfg
+        self.gap = max(1, cfg.time_budget // cfg.sample_budget)
+        self.target = np.full(core.num_envs, -1, np.int64)
+        self.scored = 0  # renderer calls made (what the teacher costs)
+
+    def paths(self, view: int, depth: int) -> dict[int, list[int]]:
+        """Every view at most ``depth`` motions from ``view``, with a shortest motion sequence
+        to it (no blocked MoveForward)."""
+        tab = self.core.tables
+        out: dict[int, list[int]] = {view: []}
+        ring = [view]
+        for _ in range(depth):
+            nxt = []
+            for v in ring:
+                for m in range(3):
+                    w = int(tab.view_next[v, m])
+                    if not tab.view_collide[v, m] and w not in out:
+                        out[w] = out[v] + [m]
+                        nxt.append(w)
+            ring = nxt
+        return out
+
+    def choose(self, row: int, view: int) -> int:
+        """The best view within ``gap - 1`` motions of ``view`` by the gain (the nearest of
+        equals; ``view`` itself if nothing in reach is new)."""
+        core = self.core
+        taken = set(core.context[row, : core.taken[row]].tolist())
+        reach = [v for v in self.paths(view, self.gap - 1) if v not in taken]
+        if not reach:
+            return view
+        now = float(_context_errors(core, self.model, row).mean())
+        gains = [now - float(_context_errors(core, self.model, row, v).mean()) for v in reach]
+        self.scored += len(reach) + 1
+        return reach[int(np.argmax(gains))]  # reach is in breadth-first order: nearest first
+
+    def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
+        from activerir.env.config import MOVE_FORWARD, TURN_LEFT
+
+        core, cfg = self.core, self.core.cfg
+        out = np.zeros(core.num_envs, np.int64)
+        for i in range(core.num_envs):
+            view, t = int(core.view[i]), int(core.t[i])
+            if t == 0:
+                self.target[i] = -1
+            left = cfg.sample_budget - int(core.taken[i])
+            if left <= 0:
+                out[i] = 2 * TURN_LEFT
+                continue
+            if core.taken[i] == 0 or cfg.time_budget - t <= left:  # at once, or must
+                out[i] = 2 * TURN_LEFT + 1
+                self.target[i] = -1
+                continue
+            if self.target[i] < 0:
+                self.target[i] = self.choose(i, view)
+            if view == self.target[i]:
+                out[i] = 2 * TURN_LEFT + 1
+                self.target[i] = -1
+                continue
+            path = self.paths(view, 4 * self.gap).get(int(self.target[i]))
+            if not path:  # out of reach after a deviation: choose again from here
+                self.target[i] = self.choose(i, view)
+                path = self.paths(view, self.gap).get(int(self.target[i])) or [MOVE_FORWARD]
+                if view == self.target[i]:
+                    out[i] = 2 * TURN_LEFT + 1
+                    self.target[i] = -1
+                    continue
+            out[i] = 2 * path[0]
+        return out
+
+
 def make_teacher(name: str, env: Any, model: Any, seed: int | None = None) -> Any:
     """Teacher ``name`` (:data:`TEACHERS`) for vector env ``env``; ValueError naming the
     known ones, or the ground truth a teacher needs and the dataset lacks."""
@@ -120,6 +223,8 @@ def make_teacher(name: str, env: Any, model: Any, seed: int | None = None) -> An
         return _frontier(cfg, seed)
     if name == "oracle":
         return OracleTeacher(env.core, model, seed)
+    if name == "reach":
+        return ReachTeacher(env.core, model, seed)
     raise ValueError(f"unknown teacher {name!r}; known: {', '.join(TEACHERS)}")
 
 

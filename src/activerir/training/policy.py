@@ -133,7 +133,7 @@ class TrainPolicyArgs:
     resume: bool = False  # continue from out/last.pt (its run settings must be this run's)
     resume_from: str = ""  # continue from this checkpoint instead (implies --resume)
     init_from: str = ""  # start from this policy checkpoint's weights (e.g. an --imitate run)
-    imitate: str = ""  # behaviour cloning of a teacher (frontier, oracle) instead of PPO
+    imitate: str = ""  # behaviour cloning of a teacher (frontier, oracle, reach) instead of PPO
     reward_queries: int = 60  # K, fixed queries per scene of the acoustic reward (paper: 60)
     defer_rewards: bool = False  # compute a rollout's acoustic rewards at its end, batched
     pose_noise: bool = False  # train under the report's pose and actuation noise
