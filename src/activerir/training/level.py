@@ -45,10 +45,18 @@ from activerir.models.level import (
 def with_cell_gains(net: LevelNet, x: np.ndarray, pred_early: np.ndarray) -> np.ndarray:
     """The base prediction's first frames ``pred_early`` (N, 2, F, E) times the cells' gains
     for features ``x``, interpolated as :meth:`LevelCorrectedModel.predict` applies them."""
-    with torch.no_grad():
-        g = net(torch.as_tensor(x)).numpy()
-    gain = net.grid.interpolate(g, net.config.first_band)[..., :pred_early.shape[-1]]
-    return (pred_early * np.exp(gain)).astype(np.float32)
+    # only the first frames' gains, a chunk at a time: the whole (N, 2, F, T) gain of a fit's
+    # low-noise examples took 11 GB on 168 scenes and more than the machine on 280
+    first, e = net.config.first_band, pred_early.shape[-1]
+    f_w, t_w = net.grid.interp_matrices(first)
+    t_early = t_w[:e].T.copy()
+    out = np.empty_like(pred_early, dtype=np.float32)
+    for s in range(0, len(x), 4096):
+        with torch.no_grad():
+            g = net(torch.as_tensor(x[s:s + 4096])).numpy()
+        gain = f_w @ g[..., first:] @ t_early  # CellGrid.interpolate's first e frames
+        out[s:s + 4096] = pred_early[s:s + 4096] * np.exp(gain)
+    return out
 
 
 #: the context draws of a mirrored scene: scene index + this (no original scene's stream)
