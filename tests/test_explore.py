@@ -216,10 +216,11 @@ def test_predicted_energy_map_follows_the_engines(explored_full: Path, tmp_path:
 def test_the_demos_energy_map_follows_the_engine_within_6_db(room) -> None:
     """``make demo``'s map (this context: the committed policy's 10 samples; the source at the
     node nearest the samples' centre). Over 20 independent draws (two engine threads) with
-    level-cpu v3: Pearson r 0.898 to 0.949 and the worst node 4.58 to 6.23 dB off, so both
-    bounds are inside the spread and hold on this seeded draw only (one engine thread); with
-    level-cpu v2 r 0.916 to 0.964 and 4.83 to 5.07 dB (level-cpu v1: r 0.91, and about 17 dB
-    low in the room sampled twice with the FS-RIR alone)."""
+    level-cpu v4: Pearson r 0.886 to 0.952 (median 0.921) and the worst node 4.47 to 6.17 dB
+    off (median 5.17), so both bounds are inside the spread and hold on this seeded draw only
+    (one engine thread); level-cpu v3 in the same run r 0.876 to 0.941 and 4.85 to 6.76 dB,
+    level-cpu v2 (earlier) r 0.916 to 0.964 and 4.83 to 5.07 dB (level-cpu v1: r 0.91, and about
+    17 dB low in the room sampled twice with the FS-RIR alone)."""
     from activerir.product.acoustic_map import compute_map
 
     centre = room.context.poses[:, :2].mean(axis=0)
