@@ -203,10 +203,11 @@ def test_predicted_energy_map_follows_the_engines(explored_full: Path, tmp_path:
     assert np.corrcoef(d, pred)[0, 1] < -0.5 and np.corrcoef(d, eng)[0, 1] < -0.5
     # Acceptance 3, over every node of the graph as the source: a single map's r is too close to
     # 0.9 for some sources to bound each one, so the bounds are on the median map and on three
-    # quarters of the maps at 0.85. Measured with level-cpu v3 over 3 independent draws of all
-    # 19 maps (two engine threads): median 0.945 to 0.960, 95 to 100% of the maps at 0.85 or
-    # more, every map at 0.823 or more (v2, 8 draws: median 0.947 to 0.959, every map at 0.869
-    # or more; v1, 22 draws: median 0.886 to 0.909, every map at 0.75 or more).
+    # quarters of the maps at 0.85. Measured with level-cpu v4 over 3 independent draws of all
+    # 19 maps (two engine threads): median 0.963 to 0.968, every map at 0.865 or more (v3:
+    # median 0.945 to 0.960, 95 to 100% of the maps at 0.85 or more, every map at 0.823 or
+    # more; v2, 8 draws: median 0.947 to 0.959; v1, 22 draws: median 0.886 to 0.909, every map
+    # at 0.75 or more).
     every = summary["every_source"]
     assert every["sources"] == every["scored"] == 19, every
     assert every["median"] >= 0.9, every
