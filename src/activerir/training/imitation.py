@@ -180,8 +180,21 @@ class ReachTeacher:
         self.scored += len(reach) + 1
         return reach[int(np.argmax(gains))]  # reach is in breadth-first order: nearest first
 
+    def _next_motion(self, row: int, view: int) -> int | None:
+        """The next motion toward episode ``row``'s target (chosen now if it has none, again
+        if a deviation left it out of reach), or None where the target is reached."""
+        from activerir.env.config import MOVE_FORWARD
+
+        if self.target[row] < 0:
+            self.target[row] = self.choose(row, view)
+        path = self.paths(view, 4 * self.gap).get(int(self.target[row]))
+        if path is None:
+            self.target[row] = self.choose(row, view)
+            path = self.paths(view, self.gap).get(int(self.target[row]), [MOVE_FORWARD])
+        return path[0] if path else None
+
     def act(self, obs: dict[str, np.ndarray], info: dict[str, Any] | None = None) -> np.ndarray:
-        from activerir.env.config import MOVE_FORWARD, TURN_LEFT
+        from activerir.env.config import TURN_LEFT
 
         core, cfg = self.core, self.core.cfg
         out = np.zeros(core.num_envs, np.int64)
@@ -193,25 +206,13 @@ class ReachTeacher:
             if left <= 0:
                 out[i] = 2 * TURN_LEFT
                 continue
-            if core.taken[i] == 0 or cfg.time_budget - t <= left:  # at once, or must
+            must = core.taken[i] == 0 or cfg.time_budget - t <= left  # at once, or must
+            motion = None if must else self._next_motion(i, view)
+            if motion is None:  # sample here, turning (a turn cannot collide)
                 out[i] = 2 * TURN_LEFT + 1
                 self.target[i] = -1
-                continue
-            if self.target[i] < 0:
-                self.target[i] = self.choose(i, view)
-            if view == self.target[i]:
-                out[i] = 2 * TURN_LEFT + 1
-                self.target[i] = -1
-                continue
-            path = self.paths(view, 4 * self.gap).get(int(self.target[i]))
-            if not path:  # out of reach after a deviation: choose again from here
-                self.target[i] = self.choose(i, view)
-                path = self.paths(view, self.gap).get(int(self.target[i])) or [MOVE_FORWARD]
-                if view == self.target[i]:
-                    out[i] = 2 * TURN_LEFT + 1
-                    self.target[i] = -1
-                    continue
-            out[i] = 2 * path[0]
+            else:
+                out[i] = 2 * motion
         return out
 
 
