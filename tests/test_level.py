@@ -41,6 +41,30 @@ def test_cell_grid_of_the_cpu_profile() -> None:
     assert full.shape == (128, 65) and full[10, 3] == cells[1, 1] and full[127, 64] == cells[-1, -1]
 
 
+def test_cell_levels_are_each_cells_mean_and_the_gains_interpolate_between_centres() -> None:
+    g = CellGrid.for_profile("cpu")
+    rng = np.random.default_rng(3)
+    mag = rng.lognormal(-6.0, 2.0, (5, 2, 128, 65)).astype(np.float32)
+    lv = g.levels(mag)
+    fe, te = g.f_edges, g.t_edges
+    for i, j in [(0, 0), (1, 2), (3, 5)]:
+        cell = mag[..., fe[i]:fe[i + 1], te[j]:te[j + 1]].astype(np.float64).mean((-2, -1))
+        assert np.allclose(lv[..., i, j], np.log(cell + 1e-6), atol=1e-5)
+    assert g.levels(mag[0, 0]).shape == g.shape  # no leading axes
+    with pytest.raises(ValueError, match="magnitude"):
+        g.levels(mag[..., :64])
+    # a gain set only in one cell peaks at that cell's centre and fades linearly to its
+    # neighbours' centres; the frames before the first corrected band get none
+    cells = np.zeros((2, *g.shape), np.float32)
+    cells[1, 2, 3] = 1.0
+    gain = g.interpolate(cells, first_band=2)
+    assert gain.shape == (2, 128, 65) and not gain[0].any()
+    fc, tc = (fe[2] + fe[3] - 1) / 2.0, (te[3] + te[4] - 1) / 2.0  # bins 43.5, frames 11.5
+    peak = np.unravel_index(gain[1].argmax(), gain[1].shape)
+    assert abs(peak[0] - fc) <= 1 and abs(peak[1] - tc) <= 1 and gain[1].max() > 0.9
+    assert gain[1, :, :te[2]].max() == 0.0 and gain[1, 0, 0] == 0.0  # far cells: none
+    assert 0.3 < gain[1, int(fc), te[3]] < 0.9  # part way to the previous band's centre
+
 def test_band_shares_add_up_to_the_stft_l1() -> None:
     rng = np.random.default_rng(0)
     pred, gt = rng.random((4, 2, 128, 65)), rng.random((4, 2, 128, 65))

@@ -201,7 +201,8 @@ class FSRIRModel:
             return np.zeros((0, *self.model.config.spec_shape), dtype=np.float32)
         with torch.inference_mode():
             pred = self._log_predict([context], self._context_features(context), [queries])
-            return torch.exp_(pred[0]).numpy()  # (K, 2, F, T) float32
+            out = pred[0].numpy()
+            return np.exp(out, out=out)  # (K, 2, F, T) float32; numpy's exp is the faster
 
     def view_errors(self, make_context: Callable[[np.ndarray], Context]) -> ViewErrors:
         """A :class:`ViewErrors` of this renderer over the views ``make_context`` builds."""
@@ -343,15 +344,24 @@ class ViewErrors:
         return memory, pad, pose, q_src, q_rcv, gt, sight
 
     def log_predict(self, views: np.ndarray, key: Hashable, queries: Queries,
-                    target: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+                    target: np.ndarray, out: torch.Tensor | None = None
+                    ) -> tuple[torch.Tensor, torch.Tensor]:
         """(K, 2, F, T) log magnitudes of the context of ``views`` on query set ``key``, and
         the set's targets (K, 2, F, T) as a tensor (what a corrector over this renderer
-        needs: :class:`~activerir.models.level.LevelViewErrors`)."""
+        needs: :class:`~activerir.models.level.LevelViewErrors`). ``out``: a contiguous
+        float32 (K, 2, F, T) tensor the log magnitudes are written into and returned (the
+        caller's buffer, kept from call to call: a fresh result of megabytes costs its page
+        faults every time), for a renderer with a basis decoder."""
+        fsrir = self.model.model
         with torch.inference_mode():
             memory, pad, pose, q_src, q_rcv, gt, sight = self._memory(
                 [int(v) for v in views], key, queries, target)
-            pred = self.model.model.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv,
-                                                   sight, pose)
+            if out is not None and isinstance(fsrir.spec_decoder, BasisDecoder):
+                h = fsrir.query_tokens(memory, pad, pose[:, 0], q_src, q_rcv, sight, pose)
+                dec = fsrir.spec_decoder
+                torch.mm(dec.coef(h[0]), dec.basis, out=out.view(len(h[0]), -1))
+                return out.add_(dec.mean.view(out.shape[1:])), gt
+            pred = fsrir.decode_queries(memory, pad, pose[:, 0], q_src, q_rcv, sight, pose)
             return pred[0], gt
 
     def errors(self, views: np.ndarray, key: Hashable, queries: Queries, target: np.ndarray

@@ -62,6 +62,21 @@ ROUTE_RES_M = RES_M
 LEVEL_WEIGHTS_NAME = "level-cpu.pt"
 
 
+#: per grid: its pooling matrices (CellGrid.levels), and per grid and first band its
+#: interpolation matrices as tensors (CellGrid.interpolate)
+_POOLS: dict[object, tuple[torch.Tensor, torch.Tensor]] = {}
+_INTERPS: dict[object, tuple[torch.Tensor, torch.Tensor]] = {}
+
+
+def _interp_tensors(grid: CellGrid, first_band: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """(F, nf) and (nt - first_band, T) tensors of ``grid.interp_matrices(first_band)``."""
+    key = (grid, first_band)
+    if key not in _INTERPS:
+        f_w, t_w = grid.interp_matrices(first_band)
+        _INTERPS[key] = torch.from_numpy(f_w), torch.from_numpy(t_w.T.copy())
+    return _INTERPS[key]
+
+
 @dataclass(frozen=True)
 class CellGrid:
     """Frame and frequency bin edges of the cells (each tuple ends at the axis length)."""
@@ -88,10 +103,31 @@ class CellGrid:
     def levels(self, mag: np.ndarray) -> np.ndarray:
         """(..., F, T) linear magnitudes -> (..., nf, nt) log mean magnitude per cell."""
         mag = np.asarray(mag, dtype=np.float32)
-        fsum = np.add.reduceat(mag, self.f_edges[:-1], axis=-2)  # (..., nf, T)
-        csum = np.add.reduceat(fsum, self.t_edges[:-1], axis=-1)  # (..., nf, nt)
-        area = np.outer(np.diff(self.f_edges), np.diff(self.t_edges)).astype(np.float32)
-        return np.log(csum / area + _EPS)
+        lead, (n_f, n_t) = mag.shape[:-2], mag.shape[-2:]
+        if (n_f, n_t) != (self.f_edges[-1], self.t_edges[-1]):
+            raise ValueError(f"a (..., {self.f_edges[-1]}, {self.t_edges[-1]}) magnitude "
+                             f"expected, not {mag.shape}")
+        pool_f, pool_t = self._pool_matrices()
+        # mean over each cell's bins, then over its frames: two matrix products (a reduceat
+        # costs several times as much), in torch (its thread setting; numpy's BLAS starts
+        # threads of its own), the bins first (a tall product over the frames is slow)
+        with torch.inference_mode():
+            flat = torch.from_numpy(np.ascontiguousarray(mag)).view(-1, n_f, n_t)
+            cells = torch.matmul(pool_f, flat) @ pool_t  # (N, nf, nt)
+            return np.log(cells.numpy() + _EPS).reshape(*lead, *self.shape)
+
+    def _pool_matrices(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """(nf, F) and (T, nt) float32 matrices of the means over each cell's bins, frames."""
+        cached = _POOLS.get(self)
+        if cached is None:
+            mats = []
+            for edges in (self.f_edges, self.t_edges):
+                m = np.zeros((edges[-1], len(edges) - 1), np.float32)
+                for j, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+                    m[a:b, j] = 1.0 / (b - a)
+                mats.append(m)
+            cached = _POOLS[self] = (torch.from_numpy(mats[0].T.copy()), torch.from_numpy(mats[1]))
+        return cached
 
     def expand(self, cells: np.ndarray) -> np.ndarray:
         """(..., nf, nt) -> (..., F, T), each cell's value repeated over its bins."""
@@ -102,9 +138,22 @@ class CellGrid:
         """(..., nf, nt) -> (..., F, T), linear between the cells' centres (held beyond the
         outer ones), so that gains bend the decay smoothly instead of in steps. Frames before
         frame band ``first_band`` get 0."""
-        f_w, t_w = self.interp_matrices(first_band)
-        out = f_w @ np.asarray(cells[..., first_band:], np.float32)
-        return out @ t_w.T  # (..., F, T)
+        cells = np.asarray(cells, np.float32)
+        with torch.inference_mode():
+            return self.interpolate_torch(torch.from_numpy(cells), first_band).numpy()
+
+    def interpolate_torch(self, cells: torch.Tensor, first_band: int = 0,
+                          out: torch.Tensor | None = None) -> torch.Tensor:
+        """:meth:`interpolate` of a float32 tensor, in torch; ``out``: a contiguous float32
+        tensor of the result's shape to write it into (a caller's buffer: a fresh result of
+        megabytes costs its page faults on every call)."""
+        f_w, t_wt = _interp_tensors(self, first_band)
+        lead = cells.shape[:-2]
+        flat = cells[..., first_band:].reshape(-1, *cells.shape[-2:-1], t_wt.shape[0])
+        shape = (*lead, f_w.shape[0], t_wt.shape[1])
+        dest = None if out is None else out.view(len(flat), *shape[-2:])
+        res = torch.matmul(f_w.expand(len(flat), -1, -1), flat @ t_wt, out=dest)  # frames first
+        return res.view(shape)
 
     def interp_matrices(self, first_band: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """The two float32 matrices of :meth:`interpolate`: (F, nf) over frequency and
@@ -454,7 +503,9 @@ class LevelCorrectedModel:
         g, early = self.gains(context, queries, base)
         gain = self.grid.interpolate(g, self.net.config.first_band)
         gain[..., :early.shape[-1]] += early
-        return (base * np.exp(gain)).astype(np.float32)
+        np.exp(gain, out=gain)
+        gain *= base
+        return gain  # float32, as base
 
     def view_errors(self, make_context: Callable[[np.ndarray], Context]) -> LevelViewErrors:
         """A :class:`LevelViewErrors` over the views ``make_context`` builds (the RL reward's
@@ -493,10 +544,9 @@ class LevelViewErrors:
         self._scan: dict[int, torch.Tensor] = {}  # (W,)
         self._seen: dict[tuple[Hashable, int], np.ndarray] = {}  # (2K,)
         self._parts: dict[tuple[Hashable, int], tuple[torch.Tensor, ...]] = {}
-        grid, first = model.grid, model.net.config.first_band
-        # the gains' interpolation (CellGrid.interpolate): (F, nf) and (nt - first, T)
-        f_w, t_w = grid.interp_matrices(first)
-        self._f_w, self._t_wt = torch.from_numpy(f_w), torch.from_numpy(t_w.T.copy())
+        # the base's log prediction and the gains: buffers reused from call to call
+        self._log: torch.Tensor | None = None
+        self._gain: torch.Tensor | None = None
 
     def _add_views(self, ids: list[int]) -> None:
         from activerir.models.sight import horizon_scan
@@ -547,11 +597,16 @@ class LevelViewErrors:
         from activerir.models.sight import combine_sight
 
         ids = [int(v) for v in views]
-        log_pred, gt = self.base.log_predict(np.asarray(ids), key, queries, target)
+        shape = (len(queries), *target.shape[1:])
+        if self._log is None or self._log.shape != shape:
+            self._log = torch.empty(shape)
+        log_pred, gt = self.base.log_predict(np.asarray(ids), key, queries, target,
+                                             out=self._log)
         self._add_views(ids)
         self._query_parts(key, queries, ids)
         grid = self.model.grid
-        base = log_pred.exp().numpy()  # (K, 2, F, T)
+        # (K, 2, F, T), in place of the log (numpy's exp is the faster here)
+        base = np.exp(log_pred.numpy(), out=log_pred.numpy())
         parts = [self._parts[(key, v)] for v in ids]
         with torch.inference_mode():
             sight = combine_sight(*(torch.stack([p[i] for p in parts], dim=-1)[None]
@@ -571,10 +626,13 @@ class LevelViewErrors:
             xt = torch.from_numpy(x)
             g = self.model.net(xt)  # (K, 2, nf, nt)
             first = self.model.net.config.first_band
-            gain = self._f_w @ g[..., first:] @ self._t_wt  # (K, 2, F, T)
+            if self._gain is None or self._gain.shape != base.shape:
+                self._gain = torch.empty(base.shape)
+            gain = grid.interpolate_torch(g, first, out=self._gain)  # (K, 2, F, T)
             early = self.model.net.early_gains(xt)
             gain[..., :early.shape[-1]] += early
-            pred = torch.from_numpy(base).mul_(gain.exp_())
-            err = pred.sub_(gt).abs_().flatten(1)
+            pred = np.exp(gain.numpy(), out=gain.numpy())
+            pred *= base
+            err = torch.from_numpy(pred).sub_(gt).abs_().flatten(1)
             # summed in float32, divided in float64: as the mean, at a fifth of its cost
             return (err.sum(-1).double() / err.shape[1]).numpy()

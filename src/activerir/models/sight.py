@@ -94,13 +94,14 @@ def sight_parts(ctx_pose: torch.Tensor, ctx_scan: torch.Tensor, ctx_mask: torch.
     hx = ctx_pose[..., :1] + ctx_scan * cos[..., None] + lateral * sin[..., None]
     hy = ctx_pose[..., 1:2] + ctx_scan * sin[..., None] - lateral * cos[..., None]
     hit = ((ctx_scan < max_depth - 1e-3) & ctx_mask[..., None]).reshape(b, 1, c * w)
-    h = torch.stack([hx, hy], dim=-1).reshape(b, 1, c * w, 2)  # (B, 1, C*W, 2)
-    u = (e - a)[:, :, None, :]  # (B, K, 1, 2)
-    rel = h - a[:, :, None, :]  # (B, K, C*W, 2)
-    length2 = (u * u).sum(-1).clamp_min(1e-9)  # (B, K, 1)
-    along = (rel * u).sum(-1) / length2  # (B, K, C*W) position along the segment, 0..1
-    off = rel - along[..., None] * u
-    near = hit & (along > 0.0) & (along < 1.0) & ((off * off).sum(-1) < width * width)
+    # x and y apart: a sum over a last axis of two is several times slower than the two terms
+    ux, uy = (e - a)[..., 0:1], (e - a)[..., 1:2]  # (B, K, 1)
+    rx = hx.reshape(b, 1, c * w) - a[..., 0:1]  # (B, K, C*W)
+    ry = hy.reshape(b, 1, c * w) - a[..., 1:2]
+    length2 = (ux * ux + uy * uy).clamp_min(1e-9)  # (B, K, 1)
+    along = (rx * ux + ry * uy) / length2  # (B, K, C*W) position along the segment, 0..1
+    ox, oy = rx - along * ux, ry - along * uy
+    near = hit & (along > 0.0) & (along < 1.0) & (ox * ox + oy * oy < width * width)
     return seen, free, near.reshape(b, k, c, w).float().sum(-1)  # (B, K, C) crossings per view
 
 
