@@ -123,7 +123,7 @@ class CellGrid:
             mats = []
             for edges in (self.f_edges, self.t_edges):
                 m = np.zeros((edges[-1], len(edges) - 1), np.float32)
-                for j, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+                for j, (a, b) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
                     m[a:b, j] = 1.0 / (b - a)
                 mats.append(m)
             cached = _POOLS[self] = (torch.from_numpy(mats[0].T.copy()), torch.from_numpy(mats[1]))

@@ -15,13 +15,14 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Iterator
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from activerir.data.build import load_split
+from activerir.data.build import iter_split, load_split
 from activerir.data.contexts import (
     context_from_indices,
     echo_mags,
@@ -115,12 +116,20 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
     device = device_for(info)
     torch.manual_seed(a.seed + info.rank)
 
-    train = load_split("train", a.data_profile, a.root, a.num_train_scenes)
     val = load_split("val", a.data_profile, a.root, a.num_val_scenes)
-    spec_profile = train[0].spec_profile
-    sampler = ContextSampler(train, min_context=a.min_context, max_context=a.max_context,
+    train: list[tuple[str, str]] = []  # (scene id, digest) of each training scene
+    profiles: set[str] = set()
+
+    def stream() -> Iterator[SceneData]:  # the sampler keeps its tensors, not the scenes
+        for d in iter_split("train", a.data_profile, a.root, a.num_train_scenes):
+            train.append(_scene_key(d))
+            profiles.add(d.spec_profile)
+            yield d
+
+    sampler = ContextSampler(stream(), min_context=a.min_context, max_context=a.max_context,
                              queries=a.queries, seed=a.seed * 1000 + info.rank,
                              clean_fraction=a.clean_fraction)
+    (spec_profile,) = profiles  # a built split has one spectrogram profile
 
     def make_opt(params):  # noqa: ANN001, ANN202
         return torch.optim.Adam(params, lr=a.lr)
@@ -160,8 +169,9 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
 
     run = RunLoop(info, out, {"args": asdict(a), "model": asdict(fsrir.config),
                               "world_size": info.world_size,
-                              "train_scenes": [d.scene_id for d in train],
-                              "dataset_hash": _dataset_hash(train + val)},
+                              "train_scenes": [k[0] for k in train],
+                              "dataset_hash": _dataset_hash(train +
+                                                            [_scene_key(d) for d in val])},
                   desc="train-renderer", unit="step", total=a.steps, initial=step,
                   progress=a.progress, max_minutes=a.max_minutes,
                   checkpoint_minutes=a.checkpoint_minutes)
@@ -223,10 +233,15 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
     return result
 
 
-def _dataset_hash(scenes: list[SceneData]) -> str:
+def _scene_key(d: SceneData) -> tuple[str, str]:
+    return d.scene_id, d.meta.get("scene_digest", "")
+
+
+def _dataset_hash(scenes: list[tuple[str, str]]) -> str:
+    """The hash of the (scene id, digest) pairs of a run's scenes."""
     from activerir.io import config_hash
 
-    return config_hash(sorted((d.scene_id, d.meta.get("scene_digest", "")) for d in scenes))
+    return config_hash(sorted(scenes))
 
 
 def _gather_sampler_states(sampler: ContextSampler, info: DistInfo) -> dict[str, object]:

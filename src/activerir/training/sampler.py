@@ -9,6 +9,7 @@ batch is indexing.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,17 +66,19 @@ class SceneTensors:
 class ContextSampler:
     """Draws training batches: (context, queries, targets) from random scenes."""
 
-    def __init__(self, scenes: list[SceneData], *, min_context: int = 1, max_context: int = 20,
-                 queries: int = 60, seed: int = 0, max_depth: float = 10.0,
-                 clean_fraction: float = 0.0) -> None:
-        if not scenes:
-            raise ValueError("ContextSampler needs at least one scene")
+    def __init__(self, scenes: Iterable[SceneData], *, min_context: int = 1,
+                 max_context: int = 20, queries: int = 60, seed: int = 0,
+                 max_depth: float = 10.0, clean_fraction: float = 0.0) -> None:
         if not 1 <= min_context <= max_context:
             raise ValueError(f"context sizes must satisfy 1 <= min ({min_context}) <= max "
                              f"({max_context})")
         if not 0.0 <= clean_fraction <= 1.0:
             raise ValueError(f"clean_fraction {clean_fraction} must lie in [0, 1]")
+        # one scene at a time: given :func:`~activerir.data.build.iter_split`, the split's
+        # raw arrays (waveforms, full views) are never all in memory at once
         self.scenes = [SceneTensors.from_scene(d, max_depth) for d in scenes]
+        if not self.scenes:
+            raise ValueError("ContextSampler needs at least one scene")
         # Queries per datapoint taken from the scene's evaluation queries with their low-noise
         # ground truth instead of the single-render pool. L1 on single renders teaches the
         # median of each bin's render-to-render scatter, which lies below its mean (the
