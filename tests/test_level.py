@@ -342,3 +342,29 @@ def test_fit_level_examples_cache_is_reused_and_rebuilt_when_stale(tiny_root, tm
                                                                         "pool_queries": 12}))
     assert all(read_header(f)["config_hash"] != keys[f] for f in files)
     assert other["examples"] != first["examples"]
+
+
+def test_fit_level_examples_shards_fill_the_cache_for_one_fit(tiny_root, tmp_path) -> None:
+    """``--examples-shard RANK/WORLD``: each process makes the examples of its share of the
+    scenes into the cache and fits nothing; the fit after them reads every scene back and
+    equals a fit that made them all itself."""
+    from activerir.training.level import FitLevelArgs, run_fit_level
+
+    args = dict(profile="tiny", root=str(tiny_root), contexts_per_scene=2, sizes=(5,),
+                pool_queries=10, hidden=16, epochs=1, route_res=0.4, progress=False)
+    cache = tmp_path / "examples"
+    for rank in (0, 1):
+        out = run_fit_level(FitLevelArgs(out=str(tmp_path / "s.pt"), examples_cache=str(cache),
+                                         examples_shard=f"{rank}/2", **args))
+        assert out["scenes"] == 1 and not (tmp_path / "s.pt").exists()
+        assert len(list(cache.glob("tiny-train-*.npz"))) == rank + 1
+    sharded = run_fit_level(FitLevelArgs(out=str(tmp_path / "a.pt"), examples_cache=str(cache),
+                                         **args))
+    alone = run_fit_level(FitLevelArgs(out=str(tmp_path / "b.pt"), **args))
+    assert sharded["seconds"]["examples_kept"] > 0 and sharded["val"] == alone["val"]
+    a, b = (LevelNet.load(tmp_path / n)[0].state_dict() for n in ("a.pt", "b.pt"))
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ValueError, match="examples-cache"):
+        run_fit_level(FitLevelArgs(examples_shard="0/2", **args))
+    with pytest.raises(ValueError, match="RANK/WORLD"):
+        run_fit_level(FitLevelArgs(examples_cache=str(cache), examples_shard="two", **args))

@@ -280,10 +280,12 @@ def load_split(split: str, profile: str = "cpu", root: str | Path = "data",
 
 
 def iter_split(split: str, profile: str = "cpu", root: str | Path = "data",
-               num_scenes: int | None = None) -> Iterator[SceneData]:
+               num_scenes: int | None = None, only: set[int] | None = None
+               ) -> Iterator[SceneData]:
     """The scenes of :func:`load_split`, loaded one at a time (a consumer that keeps none
     holds one scene in memory, not the split); every file is checked to exist before the
-    first is loaded, so a missing one stops the work before it starts."""
+    first is loaded, so a missing one stops the work before it starts. ``only``: the indices
+    (in split order) of the scenes to load, the others skipped unread."""
     prof = get_data_profile(profile)
     n = num_scenes if num_scenes is not None else prof.scenes_in(split)
     specs = split_specs(split, n, tiny=prof.tiny_scenes)
@@ -293,7 +295,9 @@ def iter_split(split: str, profile: str = "cpu", root: str | Path = "data",
     for path in paths:
         if not path.exists():
             raise FileNotFoundError(f"{path} is missing; {hint}")
-    for spec, path in zip(specs, paths, strict=True):
+    for i, (spec, path) in enumerate(zip(specs, paths, strict=True)):
+        if only is not None and i not in only:
+            continue
         try:
             yield SceneData.load(path, cfg_hash=config_hash(scene_config(spec, prof)))
         except StaleFileError as exc:

@@ -89,6 +89,7 @@ class FitLevelArgs:
     seed: int = 0  # contexts, query subsets, initialisation
     out: str = "runs/level/level.pt"  # the fitted corrector (a JSON report beside it)
     examples_cache: str = ""  # folder keeping each scene's examples for the next fit ("": none)
+    examples_shard: str = ""  # RANK/WORLD: only make the cache's examples of every WORLD-th scene
     progress: bool = True  # show progress bars
 
 
@@ -196,6 +197,24 @@ def _concatenated(parts: list[tuple[np.ndarray, ...]]) -> list[np.ndarray]:
     return out
 
 
+def _shard_indices(a: FitLevelArgs, n_scenes: int) -> list[int]:
+    """The fitting split's scene indices this process makes examples of: all of them, or
+    with ``--examples-shard RANK/WORLD`` every WORLD-th from RANK (into the cache only)."""
+    if not a.examples_shard:
+        return list(range(n_scenes))
+    try:
+        rank, world = (int(v) for v in a.examples_shard.split("/"))
+    except ValueError:
+        raise ValueError(f"--examples-shard {a.examples_shard!r}: expected RANK/WORLD like "
+                         "0/2") from None
+    if not 0 <= rank < world:
+        raise ValueError(f"--examples-shard {a.examples_shard}: expected 0 <= RANK < WORLD")
+    if not a.examples_cache:
+        raise ValueError("--examples-shard makes examples for the cache alone: give "
+                         "--examples-cache DIR too")
+    return list(range(rank, n_scenes, world))
+
+
 def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     from tqdm import tqdm
 
@@ -212,11 +231,13 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     # at once took 17 GB)
     n_scenes = (a.num_scenes if a.num_scenes is not None
                 else get_data_profile(a.profile).scenes_in(a.split))
-    scenes = iter_split(a.split, a.profile, a.root, a.num_scenes)
+    indices = _shard_indices(a, n_scenes)
+    scenes = zip(indices, iter_split(a.split, a.profile, a.root, a.num_scenes,
+                                     only=None if a.examples_shard == "" else set(indices)))
     parts, base, grid, count, kept = [], None, None, 0, 0.0
     base_digest = renderer_digest(a.model) or a.model
-    for si, d in enumerate(tqdm(scenes, desc="level examples", unit="scene", total=n_scenes,
-                                disable=not a.progress)):
+    for si, d in tqdm(scenes, desc="level examples", unit="scene", total=len(indices),
+                      disable=not a.progress):
         if base is None:
             base = acoustic_model_from_spec(a.model, d.spec_profile)
             grid = CellGrid.for_profile(d.spec_profile)
@@ -233,6 +254,9 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
     if base is None:
         raise FileNotFoundError("fit-level: no scenes in "
                                 f"{split_dir(a.root, a.profile, a.split)}")
+    if a.examples_shard:  # this process's share of the cache is made; the fit is another's
+        return {"examples_shard": a.examples_shard, "scenes": count,
+                "seconds": time.perf_counter() - t0, "examples_kept_s": kept}
     x, pred_lv, gt_lv, mask, clean, pred_early, gt_early = _concatenated(parts)
     t_data = time.perf_counter() - t0
     cfg = LevelConfig(hidden=a.hidden, epochs=a.epochs, seed=a.seed, first_band=a.first_band,
@@ -321,5 +345,5 @@ def write_card(a: FitLevelArgs, report: dict[str, object]) -> None:
 
 def cmd_fit_level(a: FitLevelArgs) -> int:
     report = run_fit_level(a)
-    print(json.dumps(report["val"]))
+    print(json.dumps(report.get("val", report)))  # a shard's report: what it made
     return 0
