@@ -233,7 +233,8 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
                 else get_data_profile(a.profile).scenes_in(a.split))
     indices = _shard_indices(a, n_scenes)
     scenes = zip(indices, iter_split(a.split, a.profile, a.root, a.num_scenes,
-                                     only=None if a.examples_shard == "" else set(indices)))
+                                     only=None if a.examples_shard == "" else set(indices)),
+                 strict=True)
     parts, base, grid, count, kept = [], None, None, 0, 0.0
     base_digest = renderer_digest(a.model) or a.model
     for si, d in tqdm(scenes, desc="level examples", unit="scene", total=len(indices),
