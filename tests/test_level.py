@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -368,3 +370,17 @@ def test_fit_level_examples_shards_fill_the_cache_for_one_fit(tiny_root, tmp_pat
         run_fit_level(FitLevelArgs(examples_shard="0/2", **args))
     with pytest.raises(ValueError, match="RANK/WORLD"):
         run_fit_level(FitLevelArgs(examples_cache=str(cache), examples_shard="two", **args))
+
+
+def test_a_committed_base_is_named_by_its_file_name(tmp_path, monkeypatch) -> None:
+    """A corrector's file names its base; a bare file name is a committed file (whatever the
+    working folder), a path is a path, and a name that is neither resolves to nothing."""
+    from activerir.models.acoustic import resolve_renderer
+    from activerir.models.pretrained import ASSETS, DEFAULT_WEIGHTS
+
+    monkeypatch.chdir(tmp_path)
+    assert resolve_renderer(DEFAULT_WEIGHTS.name) == ASSETS / DEFAULT_WEIGHTS.name
+    assert resolve_renderer("no-such-weights.pt") is None
+    (tmp_path / "mine.pt").write_bytes(b"x")
+    assert resolve_renderer("mine.pt") == Path("mine.pt")  # a local file comes first
+    assert resolve_renderer(f"sub/{DEFAULT_WEIGHTS.name}") is None

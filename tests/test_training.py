@@ -11,6 +11,8 @@ import torch
 
 from activerir.cli import main
 from activerir.evaluation.weights import PublishArgs, publish
+from activerir.data.contexts import context_from_indices, eval_queries
+from activerir.models.acoustic import FSRIRModel
 from activerir.models.checkpoint import load_checkpoint
 from activerir.training.renderer import TrainRendererArgs, train_renderer
 
@@ -104,7 +106,7 @@ def test_init_from_starts_a_new_run_from_another_runs_weights(run, tmp_path):
         train_renderer(replace(warm, preset="cpu", out=str(tmp_path / "bad")))
 
 
-def test_eval_and_publish_give_a_card_with_scores(run, tiny_root, tmp_path, capsys):
+def test_eval_and_publish_give_a_card_with_scores(run, tiny_root, tiny_data, tmp_path, capsys):
     _, out, _ = run
     report = tmp_path / "eval.json"
     rc = main(["eval-renderer", "--model", str(out / "best.pt"), "--compare", "nearest",
@@ -122,6 +124,18 @@ def test_eval_and_publish_give_a_card_with_scores(run, tiny_root, tmp_path, caps
     with pytest.raises(ValueError, match="no context size 20"):
         publish(PublishArgs(checkpoint=str(out / "best.pt"), eval_json=str(report),
                             out=str(tmp_path / "w2" / "x.pt"), context=20))
+    # --half: a smaller file of the matrices rounded to float16, loading as float32, which
+    # predicts as the full file does to about float16's precision
+    half = publish(PublishArgs(checkpoint=str(out / "best.pt"), eval_json=str(report),
+                               out=str(tmp_path / "w" / "half.pt"), context=5, half=True))
+    assert half["half_precision_matrices"] and half["bytes"] < 0.75 * card["bytes"]
+    full_m, half_m = (load_checkpoint(tmp_path / "w" / n).model for n in ("fsrir.pt", "half.pt"))
+    assert all(p.dtype == torch.float32 for p in half_m.parameters())
+    d = tiny_data["test"][0]
+    ctx = context_from_indices(d, np.arange(5))
+    q = eval_queries(d)
+    a, b = (FSRIRModel(m).predict(ctx, q) for m in (full_m, half_m))
+    assert not np.array_equal(a, b) and np.abs(a - b).mean() < 2e-3 * np.abs(a).mean()
 
 
 def test_unknown_model_is_refused_with_the_choices(tiny_root):

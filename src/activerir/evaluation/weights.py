@@ -30,6 +30,7 @@ class PublishArgs:
     out: str = str(DEFAULT_WEIGHTS)  # where the published weights go (a card goes beside)
     context: int = 20  # the context size whose scores the card headlines
     note: str = ""  # free text for the card (e.g. the machine and wall time of the training)
+    half: bool = False  # store the weight matrices in half precision (half the file)
 
 
 def _checked_size(out: Path, ckpt: Path) -> int:
@@ -57,6 +58,9 @@ def publish(a: PublishArgs) -> dict[str, object]:
     ckpt = Path(a.checkpoint)
     raw = read_checkpoint(ckpt)
     raw["optimizer"] = None
+    if a.half:  # loading casts them back to float32: the model computes with the rounded values
+        raw["state_dict"] = {k: v.half() if v.is_floating_point() and v.dim() >= 2 else v
+                             for k, v in raw["state_dict"].items()}
     run_dir = ckpt.parent
     run_cfg = json.loads((run_dir / "config.json").read_text()) if \
         (run_dir / "config.json").exists() else {}
@@ -85,6 +89,7 @@ def publish(a: PublishArgs) -> dict[str, object]:
                        "split": doc.get("split"), "profile": doc.get("profile"),
                        "scenes": len(reports[0].get("scenes", []))},
         "published": time.strftime("%Y-%m-%d"), "note": a.note,
+        "half_precision_matrices": a.half,
     }
     write_json_atomic(out.with_suffix(".card.json"), card)
     lines = [f"# {out.name}: the {args.get('preset', '?')}-preset FS-RIR", "",

@@ -68,6 +68,7 @@ class FitLevelArgs:
     """activerir fit-level"""
 
     model: str = "fsrir"  # base renderer: fsrir (the committed FS-RIR alone) or an FS-RIR .pt
+    base_name: str = ""  # the base as the corrector's file names it (a committed file's name)
     split: str = "train"  # split the corrector is fitted on
     val_split: str = "val"  # split it is scored on (by frame band) and chosen on
     profile: str = "cpu"  # dataset profile
@@ -294,7 +295,7 @@ def run_fit_level(a: FitLevelArgs) -> dict[str, object]:
                                              "examples_kept": kept},
         "val": {"scenes": n_val, "examples": len(vx), **scores},
     }
-    net.save(a.out, {"base": a.model, "split": a.split, "scenes": count,
+    net.save(a.out, {"base": a.base_name or a.model, "split": a.split, "scenes": count,
                      "report": {k: v for k, v in report.items() if k != "args"}})
     from activerir.io import write_json_atomic
 
@@ -315,12 +316,12 @@ def write_card(a: FitLevelArgs, report: dict[str, object]) -> None:
         "name": out.name, "kind": "level-corrector", "digest": file_digest(out),
         "command": "activerir fit-level " + " ".join(sys.argv[2:]) if sys.argv[1:2] == [
             "fit-level"] else "activerir fit-level (from Python)",
-        "args": asdict(a), "base": a.model, "fitted_on": f"{a.profile} {a.split} split "
+        "args": asdict(a), "base": a.base_name or a.model, "fitted_on": f"{a.profile} {a.split} split "
         f"({report['scenes']} scenes, {report['examples']} examples)",
         "validation": val, "seconds": report["seconds"],
     }
     write_json_atomic(out.with_suffix(".card.json"), card)
-    lines = [f"# {out.name}: level corrector over `{a.model}`", "",
+    lines = [f"# {out.name}: level corrector over `{a.base_name or a.model}`", "",
              f"- made by: `{card['command']}`", f"- fitted on: {card['fitted_on']}",
              f"- config: hidden {a.hidden}, epochs {a.epochs}, first band {a.first_band}, "
              f"clean early {a.clean_early}, routes {a.routes}"
