@@ -45,7 +45,8 @@ def frozen_source(name: str) -> Path | None:
 def resolve_weights(spec: str) -> Path | None:
     """The checkpoint a command-line model spec names: ``default`` is the committed FS-RIR
     (None if this checkout has none), anything else a path, or the name of a committed file
-    (a corrector's base names one so: ``fsrir-cpu-lite-v2.pt``); None if it does not exist."""
+    (a level corrector's file may name its base so, ``fsrir-cpu-lite.pt``); None if it does not
+    exist."""
     path = default_weights() if spec == "default" else Path(spec)
     if path is not None and not path.exists() and spec == Path(spec).name:
         path = ASSETS / spec
