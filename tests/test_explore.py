@@ -203,9 +203,10 @@ def test_predicted_energy_map_follows_the_engines(explored_full: Path, tmp_path:
     assert np.corrcoef(d, pred)[0, 1] < -0.5 and np.corrcoef(d, eng)[0, 1] < -0.5
     # Acceptance 3, over every node of the graph as the source: a single map's r is too close to
     # 0.9 for some sources to bound each one, so the bounds are on the median map and on three
-    # quarters of the maps at 0.85. Measured with level-cpu v4 over 6 independent draws of all
-    # 19 maps (two engine threads, `scripts/map_spread.py --every-source`): median 0.954 to
-    # 0.968, every map at 0.851 or more (v3:
+    # quarters of the maps at 0.85. Measured with level-cpu v5 over 6 independent draws of all
+    # 19 maps (two engine threads, `scripts/map_spread.py --every-source`): median 0.958 to
+    # 0.967, every map at 0.863 or more (v4: median 0.954 to 0.968, every map at
+    # 0.851 or more; v3:
     # median 0.945 to 0.960, 95 to 100% of the maps at 0.85 or more, every map at 0.823 or
     # more; v2, 8 draws: median 0.947 to 0.959; v1, 22 draws: median 0.886 to 0.909, every map
     # at 0.75 or more).
@@ -217,11 +218,11 @@ def test_predicted_energy_map_follows_the_engines(explored_full: Path, tmp_path:
 
 def test_the_demos_energy_map_follows_the_engine_within_6_db(room) -> None:
     """``make demo``'s map (this context: the committed policy's 10 samples; the source at the
-    node nearest the samples' centre). Over 20 independent draws (two engine threads) with
-    level-cpu v4 (`scripts/map_spread.py`, two runs of 20): Pearson r 0.872 to 0.952 (medians
-    0.921, 0.926) and the worst node 4.36 to 6.29 dB off (medians 5.17, 5.12), so both bounds
-    are inside the spread and hold on this seeded draw only
-    (one engine thread); level-cpu v3 in the same run r 0.876 to 0.941 and 4.85 to 6.76 dB,
+    node nearest the samples' centre). Over 30 independent draws (two engine threads) with
+    level-cpu v5 (`scripts/map_spread.py --draws 30`): Pearson r 0.901 to 0.957 (median 0.938)
+    and the worst node 4.39 to 5.15 dB off, so both bounds hold on every draw measured; with
+    level-cpu v4 (two runs of 20) r 0.872 to 0.952 and 4.36 to 6.29 dB,
+    inside the spread; level-cpu v3 in the same run r 0.876 to 0.941 and 4.85 to 6.76 dB,
     level-cpu v2 (earlier) r 0.916 to 0.964 and 4.83 to 5.07 dB (level-cpu v1: r 0.91, and about
     17 dB low in the room sampled twice with the FS-RIR alone)."""
     from activerir.product.acoustic_map import compute_map
