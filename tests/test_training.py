@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from activerir.cli import main
-from activerir.evaluation.weights import PublishArgs, publish
 from activerir.data.contexts import context_from_indices, eval_queries
+from activerir.evaluation.weights import PublishArgs, publish
 from activerir.models.acoustic import FSRIRModel
 from activerir.models.checkpoint import load_checkpoint
 from activerir.training.renderer import TrainRendererArgs, train_renderer

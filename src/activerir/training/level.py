@@ -316,7 +316,8 @@ def write_card(a: FitLevelArgs, report: dict[str, object]) -> None:
         "name": out.name, "kind": "level-corrector", "digest": file_digest(out),
         "command": "activerir fit-level " + " ".join(sys.argv[2:]) if sys.argv[1:2] == [
             "fit-level"] else "activerir fit-level (from Python)",
-        "args": asdict(a), "base": a.base_name or a.model, "fitted_on": f"{a.profile} {a.split} split "
+        "args": asdict(a), "base": a.base_name or a.model,
+        "fitted_on": f"{a.profile} {a.split} split "
         f"({report['scenes']} scenes, {report['examples']} examples)",
         "validation": val, "seconds": report["seconds"],
     }
