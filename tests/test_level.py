@@ -17,11 +17,11 @@ from activerir.models.level import (
     LevelConfig,
     LevelCorrectedModel,
     LevelNet,
-    fit_level_net,
     is_level,
     level_features,
 )
 from activerir.scenes.scene import shoebox, with_box
+from activerir.training.level_fit import fit_level_net
 
 
 @pytest.fixture(scope="module")
@@ -226,7 +226,8 @@ def test_early_head_learns_a_per_bin_gain_of_the_first_frames(scene) -> None:
     """An early head learns a gain that varies bin by bin in the first frames (below 500 Hz
     x2, above x0.5), which the cells' four frequency bands cannot express, and leaves the
     frames after it alone."""
-    from activerir.models.level import EARLY_FRAMES, fit_early_head
+    from activerir.models.level import EARLY_FRAMES
+    from activerir.training.level_fit import fit_early_head
 
     d, mags = scene
     base = MeanEchoModel(spec_profile=d.spec_profile)

@@ -342,6 +342,16 @@ def test_policy_benchmark_reports_rates(tiny_root, monkeypatch) -> None:
     assert len(two["per_process_train_steps_per_s"]) == 2
     assert two["train_steps_per_s"] > 0 and two["one_process"]["train_steps_per_s"] > 0
     assert two["train_steps_per_s"] >= min(two["per_process_train_steps_per_s"]) * 2 * 0.99
+    # the committed level corrector as the reward renderer: its base's encoders are the
+    # frozen features', and the rewards are the corrector's
+    lv = bench_policy(preset="tiny-fast", num_envs=2, steps=4, threads=1,
+                      reward_weights="level-cpu.pt")
+    assert lv["reward_model"] == "LevelCorrectedModel" and r["reward_model"] == "FSRIRModel"
+    assert lv["reward_preset"] == r["reward_preset"]
+    assert lv["profile"]["renderer_calls_per_step"] > 0
+    with pytest.raises(FileNotFoundError, match="no such checkpoint"):
+        bench_policy(preset="tiny-fast", num_envs=2, steps=4, threads=1,
+                     reward_weights="missing-renderer.pt")
     with pytest.raises(ValueError, match="procs=0"):
         bench_policy(procs=0)
     with pytest.raises(ValueError, match="threads=1 for procs=2"):

@@ -29,7 +29,7 @@ class BenchArgs:
     policy_queries: int = 60  # policy: K, fixed queries of the acoustic reward
     policy_threads: int = 2  # policy: torch threads in all (the target is for 2 cores)
     policy_procs: int = 2  # policy: DD-PPO processes sharing the threads (1: one process)
-    policy_reward: str = "default"  # policy: reward renderer (default: committed FS-RIR, or a .pt)
+    policy_reward: str = "default"  # policy: reward renderer: default (FS-RIR) or a .pt (or level)
     renderer_preset: str = "default"  # renderer: FS-RIR preset timed (default: the committed's)
 
 

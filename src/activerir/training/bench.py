@@ -224,14 +224,17 @@ def _bench_rank(info: DistInfo, preset: str, num_envs: int, steps: int, threads:
         if weights is None and reward_weights != "default":
             raise FileNotFoundError(f"reward renderer {reward_weights!r}: no such checkpoint")
         reward = None
+        source = None  # the FS-RIR whose encoders a frozen-features policy copies
         if weights is not None:
-            from activerir.models.acoustic import FSRIRModel
+            from activerir.models.acoustic import load_renderer
+            from activerir.training.policy import _frozen_source
 
-            reward = FSRIRModel.load(weights, spec_profile=scenes[0].spec_profile)
+            reward = load_renderer(weights, spec_profile=scenes[0].spec_profile)
+            source = _frozen_source(reward, reward_weights)
         torch.manual_seed(seed)  # after the renderer's construction: the policy's init as before
         pcfg = PolicyConfig.preset_config(preset)
-        if pcfg.features == "frozen" and reward is not None:
-            pcfg = dataclasses.replace(pcfg, frozen_preset=reward.model.config.preset)
+        if pcfg.features == "frozen" and source is not None:
+            pcfg = dataclasses.replace(pcfg, frozen_preset=source.config.preset)
         policy = ActiveRIRPolicy(pcfg)
         ppo = PPOConfig(rollout_steps=steps)
         opt = torch.optim.Adam(policy.trainable_parameters(), lr=ppo.lr, eps=ppo.eps)
@@ -246,12 +249,13 @@ def _bench_rank(info: DistInfo, preset: str, num_envs: int, steps: int, threads:
         if reward is not None:
             models["fsrir"] = reward
             out["reward_weights"] = str(weights)
-            out["reward_preset"] = reward.model.config.preset
+            out["reward_model"] = type(reward).__name__
+            out["reward_preset"] = source.config.preset
         if policy.frozen is not None:
-            if "fsrir" not in models:
+            if source is None:
                 raise ValueError(f"policy preset {preset!r} reads the committed FS-RIR's "
                                  "encoders, and this checkout has none")
-            policy.load_frozen_encoders(models["fsrir"].model)  # type: ignore[attr-defined]
+            policy.load_frozen_encoders(source)
         from activerir.training.policy import warm_frozen_features
 
         out["frozen_warm_s"] = warm_frozen_features(policy, tables)

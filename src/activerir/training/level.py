@@ -4,7 +4,7 @@ Examples are drawn per training scene: uniformly random contexts of several size
 samples), and for each the base renderer's prediction on a subset of the scene's training
 pool (single renders) and on its evaluation queries (the low-noise ground truth). The net
 learns each cell's log gain by minimising the STFT L1 between cell means
-(:func:`~activerir.models.level.cell_l1`); one render's first 31 ms are too noisy to learn
+(:func:`~activerir.training.level_fit.cell_l1`); one render's first 31 ms are too noisy to learn
 from, so those cells learn from the low-noise targets only. Its error on the validation split
 (``--val-split``), uncorrected and corrected, is printed and kept beside the weights with a
 card; ``activerir eval-headroom --model PATH`` scores the corrected renderer by frame band.
@@ -35,11 +35,9 @@ from activerir.models.level import (
     CellGrid,
     LevelConfig,
     LevelNet,
-    cell_l1,
-    fit_early_head,
-    fit_level_net,
     level_features,
 )
+from activerir.training.level_fit import cell_l1, fit_early_head, fit_level_net
 
 
 def with_cell_gains(net: LevelNet, x: np.ndarray, pred_early: np.ndarray) -> np.ndarray:
