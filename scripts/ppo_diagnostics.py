@@ -1,7 +1,7 @@
 """What the critic and the reward give PPO, measured on fresh rollouts of a policy run.
 
     python scripts/ppo_diagnostics.py --checkpoint checkpoints/policy-paper/last.pt \
-        --rollouts 8 --out results/levers/ppo_diagnostics_guided_v2.json
+        --rollouts 8 --out results/levers/ppo_diagnostics_paper.json
 
 The run's own settings (read from the checkpoint: preset, reward, renderer, environments per
 process, PPO's discount and reward scale) make the environment; the checkpoint's policy acts,
