@@ -5,7 +5,7 @@ must hold disjoint episodes (different ``--seed``s), so pooling them is one larg
 Prints a markdown table (per report and pooled, Student's t 95% CIs as eval-agents computes
 them); the last line is one JSON object.
 
-    .venv/bin/python scripts/pooled_paired.py results/policy_test.json \
+    .venv/bin/python scripts/pooled_paired.py results/levers/policy_test_lite.json \
         results/levers/fresh96_lite.json results/levers/fresh192_lite.json \
         --agent policy-cpu --against frontier,policy-exploration
 """
