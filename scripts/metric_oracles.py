@@ -6,8 +6,10 @@ engine render, RT60 and DRR errors, each for line-of-sight and occluded pairs) a
 after edits of two kinds:
 
 - oracles (privileged: they read the low-noise ground truth; a measurement of headroom, not a
-  method): the truth put in a range of frames, or each bin's level over a range of frames
-  matched to the truth's energy with the prediction's shape kept;
+  method): the truth put in a range of frames, each bin's level over a range of frames
+  matched to the truth's energy, or each cell's mean magnitude matched to the truth's (the
+  level corrector's cells, or its frame bands by 16 frequency bands of 500 Hz), the
+  prediction's shape kept;
 - levers (nothing privileged): the prediction's late decay (frames from 62 ms) tilted, per
   frequency band, towards the decay slope measured in the context's echoes (kernel-weighted
   around the source and the receiver), or towards a per-band linear calibration of the
@@ -40,6 +42,7 @@ from activerir.evaluation.bands import line_of_sight
 from activerir.evaluation.renderer_eval import score
 from activerir.io import write_json_atomic, write_text_atomic
 from activerir.models.acoustic import acoustic_model_from_spec
+from activerir.models.level import CellGrid
 
 #: frequency bands (bins of 62.5 Hz on the cpu profile: 0-500, 500-1500, 1500-4000, 4000+ Hz)
 BIN_EDGES = (0, 8, 24, 64, 128)
@@ -133,6 +136,27 @@ def energy_level(a: int, b: int) -> Edit:
     return edit
 
 
+def cell_levels(f_bands: int) -> Edit:
+    """Each cell's mean magnitude set to the truth's, the shape inside it kept: the level
+    corrector's frame bands by ``f_bands`` frequency bands (4: its own grid)."""
+    grid = CellGrid.for_profile("cpu")
+    if f_bands == 4:
+        f_edges = grid.f_edges
+    else:
+        n_freq = grid.f_edges[-1]  # bands of equal width
+        f_edges = tuple(round(i * n_freq / f_bands) for i in range(f_bands + 1))
+
+    def edit(row: dict, pred: np.ndarray) -> np.ndarray:
+        out = pred.copy()
+        for f0, f1 in zip(f_edges[:-1], f_edges[1:], strict=True):
+            for t0, t1 in zip(grid.t_edges[:-1], grid.t_edges[1:], strict=True):
+                g = row["gt"][..., f0:f1, t0:t1].mean((-2, -1), keepdims=True)
+                p = pred[..., f0:f1, t0:t1].mean((-2, -1), keepdims=True)
+                out[..., f0:f1, t0:t1] *= g / (p + 1e-12)
+        return out
+    return edit
+
+
 def measure(rows: list[dict], edit: Edit) -> dict[str, float]:
     l1, one, rt, drr, los = [], [], [], [], []
     for row in rows:
@@ -181,6 +205,8 @@ def main() -> None:
         edits[f"oracle: truth in frames {lo}-{hi}"] = truth_in(lo, hi)
     edits["oracle: energy per bin, frames 0-4"] = energy_level(0, 4)
     edits["oracle: energy per bin, frames 4-65"] = energy_level(4, 65)
+    for n in (4, 16):
+        edits[f"oracle: each cell's level, {n} frequency bands"] = cell_levels(n)
     for w in (0.5, 1.0):
         edits[f"lever: echoes' decay, 2 m kernel, weight {w}"] = echo_decay(2.0, w)
         edits[f"lever: calibrated slope ({a.calibrate_split}), weight {w}"] = calibrated(coef, w)
