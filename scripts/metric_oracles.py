@@ -29,14 +29,7 @@ import numpy as np
 import torch
 
 from activerir.acoustics.spectrogram import stft_l1
-from activerir.data.contexts import (
-    context_from_indices,
-    echo_mags,
-    eval_queries,
-    eval_targets,
-    random_context_indices,
-    single_render_targets,
-)
+from activerir.data import contexts as cx
 from activerir.data.scene_data import SceneData
 from activerir.evaluation.bands import line_of_sight
 from activerir.evaluation.renderer_eval import score
@@ -83,13 +76,13 @@ def collect(model, split: str, root: str, size: int, draws: int, num_scenes: int
     rows = []
     for si, f in enumerate(files):
         d = SceneData.load(f)
-        q, em = eval_queries(d), echo_mags(d)
-        gt = eval_targets(d)
+        q, em = cx.eval_queries(d), cx.echo_mags(d)
+        gt = cx.eval_targets(d)
         los = line_of_sight(d, scene_root) if with_truth else None
-        one = stft_l1(torch.as_tensor(single_render_targets(d)),
+        one = stft_l1(torch.as_tensor(cx.single_render_targets(d)),
                       torch.as_tensor(gt)).numpy() if with_truth else None  # per query
         for r in range(draws):
-            ctx = context_from_indices(d, random_context_indices(d, size, 0, si, r), em)
+            ctx = cx.context_from_indices(d, cx.random_context_indices(d, size, 0, si, r), em)
             pred = np.asarray(model.predict(ctx, q), np.float32)
             if not with_truth:  # a calibration draw: its slopes only
                 rows.append({"s_pred": slopes(pred), "s_gt": slopes(gt)})
