@@ -154,15 +154,19 @@ def test_regression_frontier_map_dilated_incrementally_equals_the_whole_map(tiny
     assert checked > 10  # obstacles were seen, so the check compared something
 
 
-def test_regression_frontier_block_counts_and_graph_equal_the_recounted_ones(tiny_data, tables):
-    """The frontier planner counted every lattice block's explored cells anew and built its
-    graph through a COO matrix each step (half of a step's cost); it now keeps the counts as
-    cells become known and builds the CSR graph directly. At every step of an episode the
-    kept counts equal a recount, and the graph equals the COO build, array for array (so the
-    breadth-first search, and the agent's every move, are unchanged)."""
+def test_regression_frontier_block_counts_and_search_equal_the_full_ones(tiny_data, tables):
+    """The frontier planner counted every lattice block's explored cells anew and ran scipy's
+    breadth-first search over a graph of the whole lattice each step (most of a guided
+    training step); it now keeps the counts as cells become known and searches only until
+    the first frontier node. At every step of an episode the kept counts equal a recount, and
+    on random lattices the search's next node equals the first frontier of scipy's full
+    search in discovery order, walked back along its predecessors (so the agent's every move,
+    and a guided policy's hint, are unchanged); the windowed dilation equals scipy's."""
+    from scipy import ndimage
     from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import breadth_first_order
 
-    from activerir.agents.frontier import _lattice_graph
+    from activerir.agents.frontier import _dilate, _first_frontier
 
     env = ActiveAcousticSamplingEnv(scenes=tiny_data["test"], profile="tiny",
                                     tables=tables["test"], time_budget=40, reward=NO_ACOUSTIC)
@@ -178,13 +182,30 @@ def test_regression_frontier_block_counts_and_graph_equal_the_recounted_ones(tin
             break
     assert m.known_blocks.sum() > 100
     rng = np.random.default_rng(0)
-    for density in (0.2, 0.6, 0.95):
+    idx = np.arange(n * n).reshape(n, n)
+    found = 0
+    for trial in range(60):
+        density = (0.3, 0.6, 0.9)[trial % 3]
         e_ok, n_ok = rng.random((n, n - 1)) < density, rng.random((n - 1, n)) < density
-        idx = np.arange(n * n).reshape(n, n)
+        front = rng.random((n, n)) < (0.002, 0.02)[trial % 2]
+        start = int(rng.integers(n * n))
+        front.flat[start] = False
         a = np.concatenate([idx[:, :-1][e_ok], idx[:-1, :][n_ok]])
         bb = np.concatenate([idx[:, 1:][e_ok], idx[1:, :][n_ok]])
-        ref = csr_matrix((np.ones(2 * len(a)), (np.concatenate([a, bb]), np.concatenate([bb, a]))),
-                         shape=(n * n,) * 2)
-        got = _lattice_graph(e_ok, n_ok)
-        for attr in ("indptr", "indices", "data"):
-            assert np.array_equal(getattr(got, attr), getattr(ref, attr)), attr
+        graph = csr_matrix((np.ones(2 * len(a)), (np.concatenate([a, bb]),
+                                                  np.concatenate([bb, a]))), shape=(n * n,) * 2)
+        order, pred = breadth_first_order(graph, start, directed=False,
+                                          return_predecessors=True)
+        targets = [v for v in order if front.flat[v]]
+        want = None
+        if targets:
+            want = int(targets[0])
+            while pred[want] != start:
+                want = int(pred[want])
+        assert _first_frontier(e_ok, n_ok, front, start) == want, trial
+        found += want is not None
+    assert 10 < found < 60  # both outcomes (a frontier reached, none reachable) were compared
+    for shape, steps in (((30, 40), 2), ((5, 3), 3), ((12, 12), 1), ((8, 9), 0)):
+        grid = rng.random(shape) < 0.05
+        assert np.array_equal(_dilate(grid, steps), ndimage.binary_dilation(
+            grid, iterations=steps) if steps else grid), (shape, steps)

@@ -20,13 +20,11 @@ falls back to a forward-biased random walk.
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import ndimage
-from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import breadth_first_order
 
 from activerir.agents.base import Agent
 from activerir.env.config import MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, EnvConfig
@@ -46,24 +44,50 @@ class _EpisodeMap:
     # (n, n) explored cells per lattice block, kept as cells become known (what _lattice
     # asks of `known` every step; counting it anew cost a third of a step)
     known_blocks: np.ndarray | None = None
+    # (n, n) bool: the visited nodes inside the planned lattice, indexed [row, col]
+    visited_lattice: np.ndarray | None = None
 
 
-def _lattice_graph(e_ok: np.ndarray, n_ok: np.ndarray) -> csr_matrix:
-    """The (n * n, n * n) undirected lattice graph of passable edges east (n, n-1) and north
-    (n-1, n), built as CSR directly: each node's neighbours in increasing index (south, west,
-    east, north), as a COO build's conversion sorts them, so breadth-first search visits
-    them in the same order."""
+def _first_frontier(e_ok: np.ndarray, n_ok: np.ndarray, front: np.ndarray, start: int
+                    ) -> int | None:
+    """The first node of a shortest path from ``start`` to the nearest ``front`` node over the
+    (n, n) lattice's passable edges east ``e_ok`` (n, n-1) and north ``n_ok`` (n-1, n), or None.
+
+    A breadth-first search that visits each node's neighbours in increasing flat index (south,
+    west, east, north) and stops at the first frontier node it discovers: the node, and the
+    path, that a full search's discovery order would give first, without building the graph
+    or searching the rest of the map."""
     n = e_ok.shape[0]
-    nb = np.zeros((n, n, 4), bool)  # neighbour at index - n, - 1, + 1, + n
-    nb[1:, :, 0] = n_ok
-    nb[:, 1:, 1] = e_ok
-    nb[:, :-1, 2] = e_ok
-    nb[:-1, :, 3] = n_ok
-    nb = nb.reshape(n * n, 4)
-    indptr = np.concatenate([[0], np.cumsum(nb.sum(axis=1))])
-    indices = (np.arange(n * n)[:, None] + np.array([-n, -1, 1, n]))[nb]
-    return csr_matrix((np.ones(len(indices)), indices.astype(np.int32),
-                       indptr.astype(np.int32)), shape=(n * n, n * n))
+    east, north, is_front = e_ok.ravel().tolist(), n_ok.ravel().tolist(), front.ravel().tolist()
+    pred = {start: start}
+    queue = deque([start])
+    while queue:
+        v = queue.popleft()
+        r, c = divmod(v, n)
+        for ok, w in ((r > 0 and north[v - n], v - n), (c > 0 and east[v - r - 1], v - 1),
+                      (c < n - 1 and east[v - r], v + 1), (r < n - 1 and north[v], v + n)):
+            if ok and w not in pred:
+                pred[w] = v
+                if is_front[w]:
+                    while pred[w] != start:
+                        w = pred[w]
+                    return w
+                queue.append(w)
+    return None
+
+
+def _dilate(grid: np.ndarray, steps: int) -> np.ndarray:
+    """``grid`` dilated ``steps`` times by the 4-neighbour cross, cells outside it empty: every
+    cell within Manhattan distance ``steps`` of a set one (``ndimage.binary_dilation`` with
+    ``iterations=steps``, as shifted ORs: a fraction of its cost on the small windows here)."""
+    out = grid.copy()
+    h, w = grid.shape
+    for dr in range(-steps, steps + 1):
+        for dc in range(-(steps - abs(dr)), steps - abs(dr) + 1):
+            if (dr or dc) and abs(dr) < h and abs(dc) < w:
+                out[max(dr, 0): h + min(dr, 0), max(dc, 0): w + min(dc, 0)] |= \
+                    grid[max(-dr, 0): h + min(-dr, 0), max(-dc, 0): w + min(-dc, 0)]
+    return out
 
 
 def _pack_bits(grid: np.ndarray) -> np.ndarray:
@@ -141,12 +165,21 @@ class FrontierAgent(Agent):
                 {(int(c), int(r)) for c, r in np.asarray(m["visited"]).reshape(-1, 2)},
                 {(int(c), int(r), int(k)) for c, r, k in np.asarray(m["blocked"]).reshape(-1, 3)},
                 self._count_blocks(known)))
+            maps[-1].visited_lattice = self._visited_lattice(maps[-1].visited)
         self._maps = maps
 
     def _count_blocks(self, known: np.ndarray) -> np.ndarray:
         """(n, n) explored cells per lattice block of a (G, G) map."""
         n, b, p = self.n_lat, self.block, self.pad
         return known[p: p + n * b, p: p + n * b].reshape(n, b, n, b).sum(axis=(1, 3))
+
+    def _visited_lattice(self, visited: set[tuple[int, int]]) -> np.ndarray:
+        """(n, n) bool [row, col] of the ``visited`` nodes inside the planned lattice."""
+        out = np.zeros((self.n_lat, self.n_lat), bool)
+        for cx, cy in visited:
+            if abs(cx) <= self.lat and abs(cy) <= self.lat:
+                out[cy + self.lat, cx + self.lat] = True
+        return out
 
     def start_batch(self, num_envs: int) -> None:
         self._maps = [self._new_map() for _ in range(num_envs)]
@@ -158,7 +191,8 @@ class FrontierAgent(Agent):
     def _new_map(self) -> _EpisodeMap:
         g, n = self.grid, self.n_lat
         return _EpisodeMap(np.zeros((g, g), bool), np.zeros((g, g), bool),
-                           np.zeros((g, g), bool), known_blocks=np.zeros((n, n), np.int64))
+                           np.zeros((g, g), bool), known_blocks=np.zeros((n, n), np.int64),
+                           visited_lattice=np.zeros((n, n), bool))
 
     # ------------------------------------------------------------------ acting
     def motions(self, obs: dict[str, np.ndarray], collided: np.ndarray) -> np.ndarray:
@@ -175,6 +209,9 @@ class FrontierAgent(Agent):
         if collided and self._last_motion is not None:
             m.blocked.add((*here, k))
         m.visited.add(here)
+        if abs(here[0]) <= self.lat and abs(here[1]) <= self.lat:
+            assert m.visited_lattice is not None
+            m.visited_lattice[here[1] + self.lat, here[0] + self.lat] = True
         self._paste(m, obs["map"], x, y, k)
         nxt = self._next_node(m, here)
         if nxt is None:  # nothing left to explore: wander
@@ -214,8 +251,7 @@ class FrontierAgent(Agent):
         r0, r1 = max(int(r_occ.min()) - cl, 0), min(int(r_occ.max()) + cl + 1, g)
         c0, c1 = max(int(c_occ.min()) - cl, 0), min(int(c_occ.max()) + cl + 1, g)
         R0, R1, C0, C1 = max(r0 - cl, 0), min(r1 + cl, g), max(c0 - cl, 0), min(c1 + cl, g)
-        win = ndimage.binary_dilation(m.occupied[R0:R1, C0:C1], iterations=cl) if cl else \
-            m.occupied[R0:R1, C0:C1]
+        win = _dilate(m.occupied[R0:R1, C0:C1], cl)
         m.blocked_cells[r0:r1, c0:c1] = win[r0 - R0: r1 - R0, c0 - C0: c1 - C0]
 
     # ------------------------------------------------------------------ planning
@@ -225,15 +261,14 @@ class FrontierAgent(Agent):
         n, b = self.n_lat, self.block
         centres = self.pad + np.arange(n) * b + b // 2
         blocked = m.blocked_cells
-        free = m.known[np.ix_(centres, centres)] & ~blocked[np.ix_(centres, centres)]
-        for cx, cy in m.visited:
-            if abs(cx) <= self.lat and abs(cy) <= self.lat:
-                free[cy + self.lat, cx + self.lat] = True
-        # occupied cells on each straight move between neighbouring centres
-        rows_cs = np.cumsum(blocked[centres], axis=1)  # (n, G)
-        east = (rows_cs[:, centres[1:]] - rows_cs[:, centres[:-1]]) == 0
-        cols_cs = np.cumsum(blocked[:, centres], axis=0)  # (G, n)
-        north = (cols_cs[centres[1:], :] - cols_cs[centres[:-1], :]) == 0
+        assert m.visited_lattice is not None
+        free = (m.known[np.ix_(centres, centres)] & ~blocked[np.ix_(centres, centres)]) \
+            | m.visited_lattice
+        # no blocked cell on each straight move between neighbouring centres (the cells after
+        # one centre up to and including the next)
+        span = slice(int(centres[0]) + 1, int(centres[-1]) + 1)
+        east = ~blocked[centres, span].reshape(n, n - 1, b).any(axis=2)
+        north = ~blocked[span, centres].reshape(n - 1, b, n).any(axis=1)
         for cx, cy, k in m.blocked:
             r, c = cy + self.lat, cx + self.lat
             dc, dr = _STEPS[k]
@@ -255,13 +290,8 @@ class FrontierAgent(Agent):
         if abs(here[0]) > lat or abs(here[1]) > lat:
             return None
         free, east, north, known = self._lattice(m)
-        idx = np.arange(n * n).reshape(n, n)
         e_ok = east & free[:, :-1] & free[:, 1:]
         n_ok = north & free[:-1, :] & free[1:, :]
-        graph = _lattice_graph(e_ok, n_ok)
-        start = idx[here[1] + lat, here[0] + lat]
-        order, pred = breadth_first_order(graph, start, directed=False,
-                                          return_predecessors=True)
         # frontier: free, unvisited, with a passable edge into a mostly unknown block
         unknown = known < 0.5
         front = np.zeros((n, n), bool)
@@ -269,15 +299,10 @@ class FrontierAgent(Agent):
         front[:, 1:] |= east & unknown[:, :-1]
         front[:-1, :] |= north & unknown[1:, :]
         front[1:, :] |= north & unknown[:-1, :]
-        front &= free
-        for cx, cy in m.visited:
-            if abs(cx) <= lat and abs(cy) <= lat:
-                front[cy + lat, cx + lat] = False
-        targets = [v for v in order if front.flat[v]]  # BFS order: nearest first
-        if not targets:
+        assert m.visited_lattice is not None
+        front &= free & ~m.visited_lattice
+        v = _first_frontier(e_ok, n_ok, front, (here[1] + lat) * n + here[0] + lat)
+        if v is None:
             return None
-        v = targets[0]
-        while pred[v] != start:
-            v = pred[v]
-        row, col = divmod(int(v), n)
+        row, col = divmod(v, n)
         return (col - lat, row - lat)
