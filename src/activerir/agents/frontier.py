@@ -259,14 +259,14 @@ class FrontierAgent(Agent):
         """free (n, n), passable edges east (n, n-1) and north (n-1, n), block known (n, n);
         arrays indexed [row, col] of lattice nodes."""
         n, b = self.n_lat, self.block
-        centres = self.pad + np.arange(n) * b + b // 2
+        c0 = self.pad + b // 2  # the cell of the first lattice centre; then every b-th
+        centres = slice(c0, c0 + (n - 1) * b + 1, b)  # (strided views, no gathers)
         blocked = m.blocked_cells
         assert m.visited_lattice is not None
-        free = (m.known[np.ix_(centres, centres)] & ~blocked[np.ix_(centres, centres)]) \
-            | m.visited_lattice
+        free = (m.known[centres, centres] & ~blocked[centres, centres]) | m.visited_lattice
         # no blocked cell on each straight move between neighbouring centres (the cells after
         # one centre up to and including the next)
-        span = slice(int(centres[0]) + 1, int(centres[-1]) + 1)
+        span = slice(c0 + 1, c0 + (n - 1) * b + 1)
         east = ~blocked[centres, span].reshape(n, n - 1, b).any(axis=2)
         north = ~blocked[span, centres].reshape(n - 1, b, n).any(axis=1)
         for cx, cy, k in m.blocked:
