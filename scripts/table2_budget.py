@@ -1,0 +1,93 @@
+"""Table II at one equal budget: every reward row trained from the same start for the same steps.
+
+Each row of the paper's reward ablations (``activerir.evaluation.report.ABLATIONS``) is a
+``train-policy`` run under ``--out-root/<reward>``, warm-started from ``--init-from`` (the same
+file for every row) and trained for ``--steps`` environment steps with the same preset,
+hyperparameters, validation episodes and processes. Rows run one after another; a row that
+has its steps is skipped, one that stopped part-way is resumed exactly (``--resume``), so the
+command can be run again and again, on a new machine too, until every row is done. It stops,
+with the row in progress checkpointed, once ``--max-minutes`` of training have been spent.
+
+    python scripts/table2_budget.py --max-minutes 120          # and again until "all rows done"
+
+The runs' learning curves (JSON and PNG) and cards (``RUN.md``) are train-policy's own. Then
+each row's ``best.pt`` (chosen on its validation episodes) is published into the weights'
+``ablations/`` folder with ``activerir publish-policy`` and ``activerir reproduce`` re-scores
+Table II. The last line printed is one JSON object: each row's steps and whether it is done.
+"""
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from activerir.evaluation.report import ABLATIONS
+
+
+def row_steps(out: Path) -> int:
+    """Environment steps a row's run folder holds (0 when it has not started)."""
+    try:
+        result = json.loads((out / "train_result.json").read_text())
+    except (OSError, ValueError):
+        return 0
+    return int(result.get("totals", {}).get("steps", 0))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=1_000_000, help="environment steps per row")
+    ap.add_argument("--rows", default=",".join(ABLATIONS.values()),
+                    help="rewards, comma-separated (default: every Table II row)")
+    ap.add_argument("--init-from", default="src/activerir/assets/weights/policy-cpu.pt",
+                    help="the start every row is warm-started from")
+    ap.add_argument("--preset", default="fast-guided")
+    ap.add_argument("--out-root", default="checkpoints/table2")
+    ap.add_argument("--procs", type=int, default=2, help="torchrun processes (one per core)")
+    ap.add_argument("--num-envs", type=int, default=8, help="environments per process")
+    ap.add_argument("--rollout-steps", type=int, default=128)
+    ap.add_argument("--max-minutes", type=float, default=120.0,
+                    help="training minutes this invocation may spend over all rows")
+    ap.add_argument("--dry-run", action="store_true", help="print the commands only")
+    a = ap.parse_args()
+    rows = [r for r in a.rows.split(",") if r]
+    unknown = sorted(set(rows) - set(ABLATIONS.values()))
+    if unknown:
+        raise SystemExit(f"--rows: {', '.join(unknown)} not Table II rewards; expected some "
+                         f"of {', '.join(ABLATIONS.values())}")
+    if not Path(a.init_from).exists():
+        raise SystemExit(f"--init-from {a.init_from}: no such file")
+    per_update = a.procs * a.num_envs * a.rollout_steps
+    updates = math.ceil(a.steps / per_update)
+    t0 = time.monotonic()
+    status: dict[str, dict[str, object]] = {}
+    for reward in rows:
+        out = Path(a.out_root) / reward
+        left = a.max_minutes - (time.monotonic() - t0) / 60.0
+        done = row_steps(out) >= updates * per_update
+        if not done and left >= 5.0:
+            cmd = [str(Path(sys.executable).parent / "torchrun"), "--nproc-per-node",
+                   str(a.procs), "-m", "activerir.cli", "train-policy", "--preset", a.preset,
+                   "--reward", reward, "--out", str(out), "--updates", str(updates),
+                   "--num-envs", str(a.num_envs), "--rollout-steps", str(a.rollout_steps),
+                   "--init-from", a.init_from, "--reward-scale", "0.001", "--critic-lr", "1e-2",
+                   "--val-episodes", "40", "--val-every", "50", "--checkpoint-minutes", "5",
+                   "--max-minutes", f"{left:.1f}", "--threads", "1", "--no-progress",
+                   "--resume"]
+            print(" ".join(cmd), file=sys.stderr, flush=True)
+            if not a.dry_run:
+                env = {**os.environ, "OMP_NUM_THREADS": "1", "MALLOC_ARENA_MAX": "2"}
+                rc = subprocess.call(cmd, env=env)
+                if rc:
+                    raise SystemExit(f"row {reward}: train-policy exited with {rc}; its last "
+                                     "checkpoint is kept, run this again to resume it")
+            done = row_steps(out) >= updates * per_update
+        status[reward] = {"steps": row_steps(out), "done": done}
+    print(json.dumps({"steps_per_row": updates * per_update, "rows": status,
+                      "all_done": all(s["done"] for s in status.values())}))
+
+
+if __name__ == "__main__":
+    main()
