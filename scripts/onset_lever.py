@@ -347,6 +347,12 @@ def main() -> None:
     oracle = [apply_gains(r["pred"], r["frames"], r["y"]) for r in rows]
     res["variants"]["oracle: the truth's levels at the route's arrival frames"] = \
         measure(rows, oracle)
+    for i, off in enumerate(OFFSETS):  # each frame alone
+        only = [np.where(np.arange(len(OFFSETS))[None, None, :, None] == i, r["y"], 0.0)
+                for r in rows]
+        res["variants"][f"oracle: the truth's levels at the arrival frame {off:+d} only"] = \
+            measure(rows, [apply_gains(r["pred"], r["frames"], y)
+                           for r, y in zip(rows, only, strict=True)])
     if a.direct:
         est = np.concatenate([r["los_est"] for r in rows])
         true = np.concatenate([r["los"] for r in rows]).astype(bool)
