@@ -15,11 +15,15 @@ most channels. This measures a method built on that, with nothing privileged at 
   band and ear, and an MLP fitted on the L1 of the re-levelled magnitudes there (the
   renderer's own loss); with ``--direct`` the features also hold the levels, at the same
   frames, of the query's sound in free field (the engine's render of the same offset and
-  heading with no room around it: the direct sound from the query's geometry alone);
+  heading with no room around it: the direct sound from the query's geometry alone), between
+  a floor and a ceiling (``planes``: the direct sound and their two reflections), or in a
+  proxy of the scene built from the context's depth views (``proxy``);
 - the prediction multiplied by those gains (capped), scored on ``--split`` like
   ``scripts/metric_oracles.py`` (STFT L1 over one render, by pair kind, RT60 and DRR, the
   renderer evaluation's frame bands), beside the oracle that puts the truth's levels in the
-  same frames.
+  same frames (all three, and each alone), and beside the prediction with those renders put
+  in the frames up to the arrival (the pairs in sight; with ``proxy`` every pair, and the
+  proxy's render alone).
 
     .venv/bin/python scripts/onset_lever.py --split test --out results/levers/onset_lever_test
 
@@ -208,6 +212,62 @@ def two_planes(q, height: float, renders: int = 4) -> np.ndarray:
                     for _ in range(renders)], axis=0)
 
 
+def proxy_render(ctx, q, height: float, cell: float = 0.2, renders: int = 2) -> np.ndarray:
+    """(K, 2, F, T) mean magnitudes of ``renders`` engine renders of the queries in a proxy of
+    the scene built from the context's depth views alone: every ``cell`` m floor cell where
+    the views saw a surface between 0.3 m and the ceiling becomes a plaster box up to the
+    highest point seen there (cells within 0.35 m of a query point or a context pose left
+    out), inside a felt-walled box of the seen extent with a wooden floor and a plasterboard
+    ceiling ``height`` up."""
+    from activerir.acoustics.engine import AcousticSimulator, EngineConfig
+    from activerir.acoustics.spectrogram import stft_mag
+    from activerir.scenes.materials import label_index
+    from activerir.scenes.scene import Scene, box_faces, shoebox
+    from activerir.vision.camera import CameraConfig
+    from activerir.vision.projection import depth_to_points
+
+    cam = CameraConfig(size=int(ctx.depth.shape[-1]))
+    pts = np.concatenate([depth_to_points(np.asarray(dep, np.float64), pose, cam, max_range=8.0)
+                          for dep, pose in zip(ctx.depth, ctx.poses, strict=True)])
+    pts = pts[(pts[:, 2] > 0.3) & (pts[:, 2] < height - 0.1)]
+    keys = np.floor(pts[:, :2] / cell).astype(np.int64)
+    uniq, inv = np.unique(keys, axis=0, return_inverse=True)
+    top = np.zeros(len(uniq))
+    np.maximum.at(top, inv.ravel(), pts[:, 2])
+    centres = (uniq + 0.5) * cell
+    keep_out = np.concatenate([q.src[:, :2], q.rcv[:, :2], np.asarray(ctx.poses)[:, :2]])
+    near = np.linalg.norm(centres[:, None] - keep_out[None], axis=-1).min(axis=1) < 0.35
+    uniq, top = uniq[~near], top[~near]
+    every = np.concatenate([uniq * cell, (uniq + 1) * cell, keep_out])
+    lo, hi = every.min(axis=0) - 1.0, every.max(axis=0) + 1.0
+    shell = shoebox((float(hi[0] - lo[0]), float(hi[1] - lo[1]), float(height)),
+                    floor="wood_floor", wall="felt", ceiling="ceiling_plasterboard")
+    verts, faces = [shell.vertices], [shell.faces]
+    n_v = len(shell.vertices)
+    for (i, j), z in zip(uniq, top, strict=True):
+        v, f = box_faces(np.array([i * cell - lo[0], j * cell - lo[1], 0.01]),
+                         np.array([(i + 1) * cell - lo[0], (j + 1) * cell - lo[1],
+                                   min(z + 0.1, height - 0.01)]))
+        verts.append(v)
+        faces.append(f + n_v)
+        n_v += len(v)
+    n_box = sum(len(f) for f in faces[1:])
+    mats = (*shell.materials, "plaster")
+    scene = Scene(name="proxy", vertices=np.concatenate(verts), faces=np.concatenate(faces),
+                  face_label=np.concatenate([shell.face_label, np.full(
+                      n_box, label_index("wall"), shell.face_label.dtype)]),
+                  face_material=np.concatenate([shell.face_material, np.full(
+                      n_box, len(mats) - 1, shell.face_material.dtype)]),
+                  materials=mats, kind="imported", ceiling_height=float(height))
+    cfg = EngineConfig(indirect_rays=500, ray_depth=3, source_rays=200, threads=1,
+                       length=8000)
+    src = q.src[:, :2] - lo
+    rcv = np.column_stack([q.rcv[:, :2] - lo, q.rcv[:, 2]])
+    with AcousticSimulator(scene, cfg) as sim:
+        return np.mean([stft_mag(sim.render(src, rcv), "cpu").numpy()
+                        for _ in range(renders)], axis=0)
+
+
 def features(ctx, q, pred: np.ndarray, hop: int, direct: np.ndarray | None = None
              ) -> tuple[np.ndarray, np.ndarray]:
     """(K, D) features and (K,) arrival frames of the queries, from the context and the
@@ -253,6 +313,9 @@ def scene_rows(model, split: str, root: str, size: int, draws: int, num_scenes: 
         for r in range(draws):
             ctx = cx.context_from_indices(d, cx.random_context_indices(d, size, seed, si, r), em)
             pred = np.asarray(model.predict(ctx, q), np.float32)
+            if with_direct == "proxy":  # a proxy of the scene from this context's views
+                meta = json.loads((Path(scene_root) / f"{d.scene_id}.json").read_text())
+                direct = proxy_render(ctx, q, float(meta["ceiling_height"]))
             x, frames = features(ctx, q, pred, hop, direct)
             # capped as applied: a frame before the sound arrives is near silence in both,
             # and its log ratio says nothing a gain should follow
@@ -319,7 +382,7 @@ def main() -> None:
     ap.add_argument("--num-scenes", type=int, default=None)
     ap.add_argument("--fit-scenes", type=int, default=None)
     ap.add_argument("--lams", default="0.001,0.01,0.1", help="ridge strengths tried")
-    ap.add_argument("--direct", default="", choices=("", "free", "planes"),
+    ap.add_argument("--direct", default="", choices=("", "free", "planes", "proxy"),
                     help="add the levels of the query's sound in free field, or between a floor "
                          "and a ceiling, to the features (and try them in the onset frames)")
     ap.add_argument("--mlp-epochs", default="10,30", help="MLP fits tried (epochs)")
@@ -359,6 +422,15 @@ def main() -> None:
         res["los_estimate"] = {"accuracy": float((est == true).mean()),
                                "in_sight_share_true": float(true.mean()),
                                "precision": float(true[est].mean()) if est.any() else None}
+        if a.direct == "proxy":  # the proxy knows the seen walls: every pair, and alone
+            res["variants"]["the proxy's render alone"] = measure(rows, [r["direct"]
+                                                                         for r in rows])
+            for through in (-1, 0, 1):
+                every = [np.ones(len(r["pred"]), bool) for r in rows]
+                res["variants"][f"the proxy's render to the arrival frame {through:+d}, "
+                                "every pair"] = measure(rows, [
+                    direct_before_arrival(r["pred"], r["direct"], r["frames"], e, through)
+                    for r, e in zip(rows, every, strict=True)])
         for through in (-1, 0, 1):
             for kind in ("estimated", "true"):
                 preds = [direct_before_arrival(r["pred"], r["direct"], r["frames"],
