@@ -30,6 +30,7 @@ most channels. This measures a method built on that, with nothing privileged at 
 Writes ``--out`` .json and .md; the last line printed is one JSON object.
 """
 import argparse
+import functools
 import glob
 import json
 import sys
@@ -43,7 +44,6 @@ from activerir.acoustics.spectrogram import SAMPLE_RATE, get_profile, stft_l1
 from activerir.data import contexts as cx
 from activerir.data.scene_data import SceneData
 from activerir.evaluation.bands import line_of_sight
-from activerir.evaluation.renderer_eval import score
 from activerir.io import write_json_atomic, write_text_atomic
 from activerir.models.acoustic import acoustic_model_from_spec
 from activerir.models.freespace import route_lengths
@@ -340,32 +340,29 @@ def predict_gain(fit: tuple[np.ndarray, ...], x: np.ndarray) -> np.ndarray:
     return ((x - mu) / sd) @ w + ym
 
 
+@functools.cache
+def _oracles():
+    """scripts/metric_oracles.py as a module (its scoring of edited predictions)."""
+    import importlib.util
+
+    path = Path(__file__).with_name("metric_oracles.py")
+    spec = importlib.util.spec_from_file_location("metric_oracles", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
 def measure(rows: list[dict], preds: list[np.ndarray]) -> dict[str, float]:
-    l1, one, rt, drr, los, bands = [], [], [], [], [], []
-    for row, pred in zip(rows, preds, strict=True):
-        s = score(pred, row["d"])
-        l1.append(s["stft_l1"])
-        one.append(row["one"])
-        rt.append(s["rt60_error_s"])
-        drr.append(s["drr_error_db"])
-        los.append(row["los"] if row["los"] is not None else np.ones(len(pred), bool))
-        err = np.abs(pred - row["gt"])  # (K, 2, F, T)
-        ref = np.abs(cx.single_render_targets(row["d"]) - row["gt"])
-        bands.append([(err[..., a:b].sum((1, 2, 3)), ref[..., a:b].sum((1, 2, 3)))
-                      for a, b in FRAME_BANDS])
-    l1, one = np.concatenate(l1), np.concatenate(one)
-    rt, drr = np.concatenate(rt), np.concatenate(drr)
-    los = np.concatenate(los).astype(bool)
-    out = {"over_one_render": float(l1.mean() / one.mean()),
-           "over_one_render_los": float(l1[los].mean() / one[los].mean()),
-           "over_one_render_occluded": float(l1[~los].mean() / one[~los].mean())}
-    for j, (a, b) in enumerate(FRAME_BANDS):
-        e = sum(float(r[j][0].sum()) for r in bands)
-        ref = sum(float(r[j][1].sum()) for r in bands)
+    """``scripts/metric_oracles.py``'s scores of ``preds`` (one per row), and the error of each
+    of :data:`FRAME_BANDS` over one render's."""
+    by_row = {id(r): p for r, p in zip(rows, preds, strict=True)}
+    out = _oracles().measure(rows, lambda row, _: by_row[id(row)])
+    for a, b in FRAME_BANDS:
+        e = sum(float(np.abs(p[..., a:b] - r["gt"][..., a:b]).sum())
+                for r, p in zip(rows, preds, strict=True))
+        ref = sum(float(np.abs(cx.single_render_targets(r["d"])[..., a:b]
+                               - r["gt"][..., a:b]).sum()) for r in rows)
         out[f"band_{a}_{b}_over_one_render"] = e / ref
-    for name, m in (("all", np.ones_like(los)), ("los", los), ("occluded", ~los)):
-        out[f"rt60_s_{name}"] = float(np.nanmean(rt[m]))
-        out[f"drr_db_{name}"] = float(drr[m].mean())
     return out
 
 
