@@ -19,8 +19,8 @@ within one frame of the truth's.
 Writes ``--out`` .json and .md; the last line printed is one JSON object.
 """
 import argparse
-import importlib.util
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -34,12 +34,11 @@ from activerir.models.acoustic import acoustic_model_from_spec
 
 
 def _oracles():
-    """scripts/metric_oracles.py as a module (its random contexts and scene loading)."""
-    path = Path(__file__).with_name("metric_oracles.py")
-    spec = importlib.util.spec_from_file_location("metric_oracles", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    """scripts/metric_oracles.py, beside this script, as a module (its contexts, scenes)."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    import metric_oracles
+
+    return metric_oracles
 
 
 def split_db(h: np.ndarray, at: int) -> tuple[float, float]:

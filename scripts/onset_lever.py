@@ -30,7 +30,6 @@ most channels. This measures a method built on that, with nothing privileged at 
 Writes ``--out`` .json and .md; the last line printed is one JSON object.
 """
 import argparse
-import functools
 import glob
 import json
 import sys
@@ -340,16 +339,12 @@ def predict_gain(fit: tuple[np.ndarray, ...], x: np.ndarray) -> np.ndarray:
     return ((x - mu) / sd) @ w + ym
 
 
-@functools.cache
 def _oracles():
-    """scripts/metric_oracles.py as a module (its scoring of edited predictions)."""
-    import importlib.util
+    """scripts/metric_oracles.py, beside this script, as a module (its scoring)."""
+    sys.path.insert(0, str(Path(__file__).parent))
+    import metric_oracles
 
-    path = Path(__file__).with_name("metric_oracles.py")
-    spec = importlib.util.spec_from_file_location("metric_oracles", path)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return metric_oracles
 
 
 def measure(rows: list[dict], preds: list[np.ndarray]) -> dict[str, float]:
