@@ -422,8 +422,10 @@ def test_mesh_with_a_hole_warns_with_the_efficiency() -> None:
 
 
 def test_bench_engine_reports_both_timings() -> None:
+    # the median over three rounds: one round's ratio reached 2.4 on two cores shared with a
+    # two-process training
     result = bench_engine(shoebox((6, 5, 3), **SOFT), n_pairs=3,
-                          config=EngineConfig(length=2000), rounds=1)
+                          config=EngineConfig(length=2000), rounds=3)
     assert result["engine_ms_per_rir"] > 0 and result["wrapper_ms_per_rir"] > 0
     assert result["overhead_ratio"] == pytest.approx(
         result["wrapper_ms_per_rir"] / result["engine_ms_per_rir"])

@@ -146,9 +146,15 @@ def cmd_bench(a: BenchArgs) -> int:
     if a.target == "sim":
         result = bench_sim(a)
     elif a.target == "env":
-        from activerir.env.bench import bench_env
+        import sys
 
-        result = bench_env()
+        from activerir.agents.guide import bench_guide
+        from activerir.env.bench import bench_data, bench_env
+
+        scenes, data = bench_data(log=lambda m: print(m, file=sys.stderr))
+        result = bench_env(scenes)
+        result["data"] = data
+        result.update(bench_guide(scenes, result["batched_steps_per_s"]))
         result["machine"] = machine()
     elif a.target == "renderer":
         from activerir.models.bench import bench_renderer

@@ -106,4 +106,31 @@ class GuidedVectorEnv:
         return {**obs, HINT_KEY: self._hint}, rew, term, trunc, infos
 
 
-__all__ = ["HINT_KEY", "FrontierGuide", "GuidedVectorEnv"]
+def bench_guide(scenes: list[Any], batched_steps_per_s: float, num_envs: int = 64,
+                image_size: int = 64, steps: int = 200, seed: int = 0) -> dict[str, float]:
+    """The guided env's speed (``fast-guided``'s hint) on ``scenes``: ``steps`` batched steps
+    of ``num_envs`` episodes without the acoustic reward, with actions that follow the hint
+    four times in five, as a guided policy does; ``guide_ms_per_env_step`` is its cost over
+    ``batched_steps_per_s``, the plain batched env's rate on the same scenes
+    (:func:`activerir.env.bench.bench_env`, measured in the same run)."""
+    import time
+
+    from activerir.env.bench import NO_ACOUSTIC
+    from activerir.env.vector import ActiveAcousticSamplingVectorEnv
+
+    rng = np.random.default_rng(seed)
+    env = GuidedVectorEnv(ActiveAcousticSamplingVectorEnv(
+        num_envs, scenes=scenes, reward=NO_ACOUSTIC, image_size=image_size), seed=seed)
+    obs, _ = env.reset(seed=seed)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        motion = np.where(rng.random(num_envs) < 0.8, obs[HINT_KEY].argmax(axis=1),
+                          rng.integers(len(MOTIONS), size=num_envs))
+        obs = env.step(motion * 2 + (rng.random(num_envs) < 0.1))[0]
+    rate = steps * num_envs / (time.perf_counter() - t0)
+    return {"guided_steps_per_s": rate,
+            "guide_ms_per_env_step": 1e3 * (1 / rate - 1 / batched_steps_per_s),
+            "guided_over_batched": rate / batched_steps_per_s}
+
+
+__all__ = ["HINT_KEY", "FrontierGuide", "GuidedVectorEnv", "bench_guide"]

@@ -6,10 +6,8 @@ Measures steps per second of the single environment and of the batched one (64 e
 model's cost, reported separately), the milliseconds the acoustic reward costs per sample with
 :class:`~activerir.env.models.NearestEchoModel`, and, as a reference measured in the same run,
 a raw numpy loop doing the gathers a batched step's observation needs (rgb, depth, map crop and
-echo indexing for 64 episodes); ratios compare against it. The guided env (``fast-guided``'s
-frontier-planner hint, :class:`~activerir.agents.guide.GuidedVectorEnv`) is timed on the same
-batch with actions that follow the hint four times in five, as a guided policy does:
-``guide_ms_per_env_step`` is the planner's cost over the plain batched step.
+echo indexing for 64 episodes); ratios compare against it. ``activerir bench env`` adds the
+guided env's rate (:func:`activerir.agents.guide.bench_guide`).
 """
 
 from __future__ import annotations
@@ -121,19 +119,6 @@ def bench_env(scenes: Sequence[SceneData] | None = None, num_envs: int = 64,
         _ = (tab.rgb[v], tab.depth[v], tab.echo_logmag[v], grid.reshape(-1)[base + tab.crop[v % 4]])
 
     raw_rate = _steps_per_s(raw, batched_steps) * num_envs
-
-    from activerir.agents.guide import GuidedVectorEnv
-
-    genv = GuidedVectorEnv(ActiveAcousticSamplingVectorEnv(
-        num_envs, scenes=scenes, reward=NO_ACOUSTIC, image_size=image_size, tables=tab), seed=seed)
-    gobs = [genv.reset(seed=seed)[0]]
-
-    def guided() -> None:
-        motion = np.where(rng.random(num_envs) < 0.8, gobs[0]["hint"].argmax(axis=1),
-                          rng.integers(3, size=num_envs))
-        gobs[0] = genv.step(motion * 2 + (rng.random(num_envs) < 0.1))[0]
-
-    guided_rate = _steps_per_s(guided, batched_steps) * num_envs
     return {
         "data": data,
         "single_env_steps_per_s": single_rate,
@@ -144,9 +129,6 @@ def bench_env(scenes: Sequence[SceneData] | None = None, num_envs: int = 64,
         "reference_gather_steps_per_s": raw_rate,
         "batched_over_reference": batched_rate / raw_rate,
         "single_over_reference": single_rate / raw_rate,
-        "guided_steps_per_s": guided_rate,
-        "guide_ms_per_env_step": 1e3 * (1 / guided_rate - 1 / batched_rate),
-        "guided_over_reference": guided_rate / raw_rate,
     }
 
 
