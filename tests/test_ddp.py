@@ -71,6 +71,7 @@ def _worker(rank: int, port: int, out: str) -> None:
         sgd_step(net, {k: v[mine] for k, v in args.items()}, target[mine])
         if info.is_main:
             torch.save(unwrap(net).state_dict(), out)
+        del net  # before the group goes: a wrapper freed after it can abort the process
     finally:
         cleanup(info)
 

@@ -11,6 +11,7 @@ rank in which parameters get gradients, averages them itself with :func:`all_red
 
 from __future__ import annotations
 
+import gc
 import os
 import socket
 from collections.abc import Iterable
@@ -131,8 +132,16 @@ def barrier(info: DistInfo) -> None:
 
 
 def cleanup(info: DistInfo) -> None:
-    """Leave the process group (idempotent)."""
+    """Leave the process group (idempotent).
+
+    Drop every DistributedDataParallel wrapper before calling it: a wrapper (its reducer holds
+    the gloo group) freed after the group is destroyed, e.g. when the training function
+    returns, can abort the process in gloo's teardown ("terminate called without an active
+    exception"; about one two-process exit in ten on two cores). Wrappers dropped but still in
+    a reference cycle are collected here first.
+    """
     if info.distributed and dist.is_initialized():
+        gc.collect()
         dist.destroy_process_group()
 
 

@@ -226,6 +226,7 @@ def train_renderer(a: TrainRendererArgs) -> dict[str, object]:
         run.bar.close()
         checkpoint(last)
         run.close()
+        del net  # the DDP wrapper goes before its process group (see `cleanup`)
         cleanup(info)
     result = {"step": step, "best_val_stft_l1": best_val, "history": history,
               "stopped_early": step < a.steps}
