@@ -13,7 +13,10 @@ with the row in progress checkpointed, once ``--max-minutes`` of training have b
 The runs' learning curves (JSON and PNG) and cards (``RUN.md``) are train-policy's own. Then
 each row's ``best.pt`` (chosen on its validation episodes) is published into the weights'
 ``ablations/`` folder with ``activerir publish-policy`` and ``activerir reproduce`` re-scores
-Table II. The last line printed is one JSON object: each row's steps and whether it is done.
+Table II. Each invocation (``--dry-run`` too) rewrites ``--out-root``'s ``README.md`` (where
+every started row stands on its validation episodes) and ``learning_curves.png`` (every row's
+curves on one figure). The last line printed is one JSON object: each row's steps and whether
+it is done.
 """
 import argparse
 import json
@@ -25,6 +28,8 @@ import time
 from pathlib import Path
 
 from activerir.evaluation.report import ABLATIONS
+from activerir.io import write_text_atomic
+from activerir.training.curves import CURVE_JSON, load_curves, plot_curves
 
 
 def row_steps(out: Path) -> int:
@@ -50,7 +55,8 @@ def main() -> None:
     ap.add_argument("--rollout-steps", type=int, default=128)
     ap.add_argument("--max-minutes", type=float, default=120.0,
                     help="training minutes this invocation may spend over all rows")
-    ap.add_argument("--dry-run", action="store_true", help="print the commands only")
+    ap.add_argument("--dry-run", action="store_true",
+                    help="print the commands (and refresh the summary) only")
     a = ap.parse_args()
     rows = [r for r in a.rows.split(",") if r]
     unknown = sorted(set(rows) - set(ABLATIONS.values()))
@@ -85,8 +91,42 @@ def main() -> None:
                                      "checkpoint is kept, run this again to resume it")
             done = row_steps(out) >= updates * per_update
         status[reward] = {"steps": row_steps(out), "done": done}
+    summary = summarize(Path(a.out_root), rows, updates * per_update)
     print(json.dumps({"steps_per_row": updates * per_update, "rows": status,
-                      "all_done": all(s["done"] for s in status.values())}))
+                      "all_done": all(s["done"] for s in status.values()), **summary}))
+
+
+def summarize(root: Path, rows: list[str], budget: int) -> dict[str, object]:
+    """Every started row's validation curve on one figure (``learning_curves.png``) and a
+    table of where each stands (``README.md``), both under ``root``; their paths."""
+    records = {}
+    for reward in rows:
+        try:
+            records[reward] = load_curves(root / reward / CURVE_JSON)
+        except ValueError:
+            continue  # not started
+    if not records:
+        return {}
+    label = {v: k for k, v in ABLATIONS.items()}
+    lines = [f"# Table II at one budget: {budget:,} environment steps a row", "",
+             "Written by `python scripts/table2_budget.py` from each row's "
+             "`learning_curve.json` (validation: the rows' own seeded validation episodes; "
+             "the choice of `best.pt` is made on them).", "",
+             "| row | reward | steps | best validation final STFT L1 (1e-3) | at steps | "
+             "last (1e-3) | done |", "|---|---|---|---|---|---|---|"]
+    for reward, rec in records.items():
+        val = rec["val"]
+        done = row_steps(root / reward) >= budget
+        steps = max([row_steps(root / reward)] + [int(r["steps"]) for r in rec["train"]])
+        best = min(val, key=lambda r: r["val_final_error"]) if val else None
+        cells = ([f"{best['val_final_error'] * 1e3:.3f}", f"{int(best['steps']):,}",
+                  f"{val[-1]['val_final_error'] * 1e3:.3f}"] if best else ["", "", ""])
+        lines.append(f"| {label.get(reward, reward)} | {reward} | {steps:,} | "
+                     + " | ".join(cells) + f" | {'yes' if done else 'no'} |")
+    png = plot_curves(records, root / "learning_curves.png")
+    lines += ["", "![validation curves of every row](learning_curves.png)", ""]
+    write_text_atomic(root / "README.md", "\n".join(lines))
+    return {"summary": str(root / "README.md"), "curves": str(png)}
 
 
 if __name__ == "__main__":
