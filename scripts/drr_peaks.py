@@ -18,7 +18,6 @@ within one frame of the truth's.
 
 Writes ``--out`` .json and .md; the last line printed is one JSON object.
 """
-import argparse
 import json
 import sys
 import time
@@ -97,19 +96,10 @@ def summary(rows: list[dict]) -> dict[str, float]:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--split", default="val")
-    ap.add_argument("--root", default="data")
-    ap.add_argument("--scene-root", default="data/cpu/scenes", help="saved scenes (occlusion)")
-    ap.add_argument("--model", default="default")
-    ap.add_argument("--size", type=int, default=20)
-    ap.add_argument("--draws", type=int, default=2)
-    ap.add_argument("--num-scenes", type=int, default=None)
-    ap.add_argument("--out", default="results/levers/drr_peaks_val")
-    a = ap.parse_args()
+    mo = _oracles()
+    a = mo.context_args(__doc__, "results/levers/drr_peaks_val").parse_args()
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    mo = _oracles()
     model = acoustic_model_from_spec(a.model, "cpu")
     from activerir.acoustics.spectrogram import get_profile, stft_l1
     from activerir.models.freespace import route_lengths

@@ -172,17 +172,23 @@ def measure(rows: list[dict], edit: Edit) -> dict[str, float]:
     return out
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def context_args(doc: str, out: str) -> argparse.ArgumentParser:
+    """The options every script on these contexts takes (split, data, renderer, draws)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
     ap.add_argument("--split", default="val")
-    ap.add_argument("--calibrate-split", default="train")
     ap.add_argument("--root", default="data")
     ap.add_argument("--scene-root", default="data/cpu/scenes", help="saved scenes (occlusion)")
     ap.add_argument("--model", default="default")
     ap.add_argument("--size", type=int, default=20)
     ap.add_argument("--draws", type=int, default=2)
     ap.add_argument("--num-scenes", type=int, default=None)
-    ap.add_argument("--out", default="results/levers/metric_oracles_val")
+    ap.add_argument("--out", default=out)
+    return ap
+
+
+def main() -> None:
+    ap = context_args(__doc__, "results/levers/metric_oracles_val")
+    ap.add_argument("--calibrate-split", default="train")
     a = ap.parse_args()
     torch.set_num_threads(1)
     t0 = time.perf_counter()
