@@ -10,8 +10,9 @@ with the row in progress checkpointed, once ``--max-minutes`` of training have b
 
     python scripts/table2_budget.py --max-minutes 120          # and again until "all rows done"
 
-The runs' learning curves (JSON and PNG) and cards (``RUN.md``) are train-policy's own. Then
-each row's ``best.pt`` (chosen on its validation episodes) is published into the weights'
+The runs' learning curves (JSON and PNG) and cards (``RUN.md``) are train-policy's own. A
+finished row's weights at the budget are kept as ``final.pt`` (small enough to commit; its
+``last.pt`` need not be); each row's ``final.pt`` is then published into the weights'
 ``ablations/`` folder with ``activerir publish-policy`` and ``activerir reproduce`` re-scores
 Table II. Each invocation (``--dry-run`` too) rewrites ``--out-root``'s ``README.md`` (where
 every started row stands on its validation episodes) and ``learning_curves.png`` (every row's
@@ -30,6 +31,8 @@ from pathlib import Path
 from activerir.evaluation.report import ABLATIONS
 from activerir.io import write_text_atomic
 from activerir.training.curves import CURVE_JSON, load_curves, plot_curves
+
+FINAL = "final.pt"
 
 
 def row_steps(out: Path) -> int:
@@ -90,10 +93,27 @@ def main() -> None:
                     raise SystemExit(f"row {reward}: train-policy exited with {rc}; its last "
                                      "checkpoint is kept, run this again to resume it")
             done = row_steps(out) >= updates * per_update
-        status[reward] = {"steps": row_steps(out), "done": done}
+        if done and not a.dry_run and (out / "last.pt").exists() \
+                and not (out / FINAL).exists():
+            export_final(out)
+        status[reward] = {"steps": row_steps(out), "done": done,
+                          "final": str(out / FINAL) if (out / FINAL).exists() else None}
     summary = summarize(Path(a.out_root), rows, updates * per_update)
     print(json.dumps({"steps_per_row": updates * per_update, "rows": status,
                       "all_done": all(s["done"] for s in status.values()), **summary}))
+
+
+def export_final(out: Path) -> Path:
+    """``out/final.pt``: the weights a finished row ends with (its ``last.pt`` without the
+    optimizer and the processes' running state, 0.4 MB against 3.3), which Table II scores:
+    every row at the budget, none picked by its validation episodes (on which several rows
+    never beat their start, so ``best.pt`` would be the start itself)."""
+    from activerir.models.policy import load_policy
+    from activerir.training.policy import save_slim
+
+    policy, ck = load_policy(out / "last.pt")
+    extra = {k: v for k, v in ck["extra"].items() if k not in ("ranks", "train_curve")}
+    return save_slim(out / FINAL, policy, extra)
 
 
 def summarize(root: Path, rows: list[str], budget: int) -> dict[str, object]:

@@ -430,6 +430,8 @@ def test_agent_labels_name_policies_by_run_or_file() -> None:
     assert agent_label("random") == "random"
     assert agent_label("runs/policy-activerir/best.pt") == "policy-activerir"
     assert agent_label("runs/exp3/last.pt") == "policy-exp3"
+    # Table II's rows keep their weights at the budget as final.pt, one folder a reward
+    assert agent_label("checkpoints/table2/coverage/final.pt") == "policy-coverage"
     assert agent_label("assets/weights/policy-cpu.pt") == "policy-cpu"
     assert agent_label("my_agent.pt") == "policy-my_agent"
 

@@ -28,11 +28,12 @@ ROLLOUT_FORMAT_VERSION = 1
 
 def agent_label(agent_name: str) -> str:
     """The name an agent's results go under: the baseline's; for a policy checkpoint
-    ``policy-<run folder>`` (``best.pt`` / ``last.pt`` of a run) or the file's stem."""
+    ``policy-<run folder>`` (``best.pt`` / ``last.pt`` / ``final.pt`` of a run) or the file's
+    stem."""
     if not is_policy_path(agent_name):
         return agent_name
     path = Path(agent_name).resolve()
-    if path.stem in ("best", "last"):
+    if path.stem in ("best", "last", "final"):
         run = path.parent.name
         return run if run.startswith("policy") else f"policy-{run}"
     return path.stem if path.stem.startswith("policy") else f"policy-{path.stem}"
