@@ -240,3 +240,20 @@ def test_distilled_student_imitates_its_teacher(run, tiny_root, tmp_path, tiny_d
                                              out=str(tmp_path / "bad"), progress=False))
     with pytest.raises(ValueError, match="convolutional decoder"):
         distill_renderer(replace(args, preset="tiny", out=str(tmp_path / "bad2")))
+
+
+def test_only_rank_zero_prints_the_result_line(monkeypatch, capsys):
+    """Under torchrun every rank returns a result, but only rank 0 validates: rank 1's line
+    reported an infinite best validation after rank 0's, as the output's last line."""
+    from activerir.training.runloop import print_result
+
+    result = {"update": 3, "best_val_final_error": 0.004, "history": [{"update": 1}]}
+    monkeypatch.setenv("RANK", "1")
+    assert not print_result({**result, "best_val_final_error": float("inf")})
+    assert capsys.readouterr().out == ""
+    monkeypatch.setenv("RANK", "0")
+    assert print_result(result)
+    lines = capsys.readouterr().out.splitlines()
+    assert [json.loads(x) for x in lines] == [{"update": 3, "best_val_final_error": 0.004}]
+    monkeypatch.delenv("RANK")  # a plain launch prints too
+    assert print_result(result)

@@ -74,7 +74,7 @@ from activerir.training.ppo import (
     make_optimizer,
     ppo_update,
 )
-from activerir.training.runloop import RunLoop
+from activerir.training.runloop import RunLoop, print_result
 
 #: the paper's reward variants (Table II) as RewardConfig overrides
 REWARDS: dict[str, dict[str, Any]] = {
@@ -580,8 +580,7 @@ def warm_frozen_features(policy: ActiveRIRPolicy, tables: Any) -> float:
 
 
 def cmd_train_policy(a: TrainPolicyArgs) -> int:
-    result = train_policy(a)
-    print(json.dumps({k: v for k, v in result.items() if k != "history"}))
+    print_result(train_policy(a))
     return 0
 
 

@@ -12,7 +12,6 @@ NCCL on GPU); each rank draws its own batches, gradients are averaged.
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from collections.abc import Iterator
@@ -51,7 +50,7 @@ from activerir.training.distributed import (
     unwrap,
     wrap_model,
 )
-from activerir.training.runloop import RunLoop
+from activerir.training.runloop import RunLoop, print_result
 from activerir.training.sampler import ContextSampler
 
 
@@ -250,8 +249,7 @@ def _gather_sampler_states(sampler: ContextSampler, info: DistInfo) -> dict[str,
 
 
 def cmd_train_renderer(a: TrainRendererArgs) -> int:
-    result = train_renderer(a)
-    print(json.dumps({k: v for k, v in result.items() if k != "history"}))
+    print_result(train_renderer(a))
     return 0
 
 

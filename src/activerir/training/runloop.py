@@ -10,6 +10,8 @@ on rank 0 and shared, so every rank takes part in the same checkpoints) and
 
 from __future__ import annotations
 
+import json
+import os
 import signal
 import time
 from pathlib import Path
@@ -107,4 +109,15 @@ class RunLoop:
             self.writer.close()
 
 
-__all__ = ["RunLoop"]
+
+def print_result(result: dict[str, Any]) -> bool:
+    """A trainer's result (its validation history left out) as one JSON line on stdout, from
+    rank 0 only (``RANK`` under torchrun): every process returns the result, but only rank 0
+    validates, so another rank's line would report no best validation. True if printed."""
+    if int(os.environ.get("RANK", "0")) != 0:
+        return False
+    print(json.dumps({k: v for k, v in result.items() if k != "history"}))
+    return True
+
+
+__all__ = ["RunLoop", "print_result"]
