@@ -130,10 +130,14 @@ def summarize(root: Path, rows: list[str], budget: int) -> dict[str, object]:
     label = {v: k for k, v in ABLATIONS.items()}
     lines = [f"# Table II at one budget: {budget:,} environment steps a row", "",
              "Written by `python scripts/table2_budget.py` from each row's "
-             "`learning_curve.json` (validation: the rows' own seeded validation episodes; "
-             "the choice of `best.pt` is made on them).", "",
-             "| row | reward | steps | best validation final STFT L1 (1e-3) | at steps | "
-             "last (1e-3) | done |", "|---|---|---|---|---|---|---|"]
+             "`learning_curve.json`: validation final STFT L1 on the rows' own seeded "
+             "validation episodes (40, the same for every row). Every row starts from the "
+             "same weights (its step 0; the uniform-sampling row samples on the fixed schedule, "
+             "so its step 0 scores otherwise). `last` is the weights at the end, `final.pt` of a "
+             "finished row, which Table II scores; `best` is the best validation point "
+             "(train-policy's `best.pt`, at step 0 when a row never beat its start).", "",
+             "| row | reward | steps | best (1e-3) | at steps | last (1e-3) | done |",
+             "|---|---|---|---|---|---|---|"]
     for reward, rec in records.items():
         val = rec["val"]
         done = row_steps(root / reward) >= budget
