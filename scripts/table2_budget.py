@@ -140,8 +140,9 @@ def summarize(root: Path, rows: list[str], budget: int) -> dict[str, object]:
              "|---|---|---|---|---|---|---|"]
     for reward, rec in records.items():
         val = rec["val"]
-        done = row_steps(root / reward) >= budget
-        steps = max([row_steps(root / reward)] + [int(r["steps"]) for r in rec["train"]])
+        finished = row_steps(root / reward)  # 0 until the row's run has ended once
+        done = finished >= budget
+        steps = max([finished] + [int(r["steps"]) for r in rec["train"]])
         best = min(val, key=lambda r: r["val_final_error"]) if val else None
         cells = ([f"{best['val_final_error'] * 1e3:.3f}", f"{int(best['steps']):,}",
                   f"{val[-1]['val_final_error'] * 1e3:.3f}"] if best else ["", "", ""])
