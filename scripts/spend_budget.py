@@ -1,7 +1,8 @@
 """The committed policy with a "spend the budget" rule at act time: when the samples left are
 at least the steps left, the action's sample bit is set. A lever measured by hand and dropped
-(CHANGELOG.md, 0.1.0), on the 96 seeded test episodes of results/table2_test.json, paired
-against its agents (normal-approximation 95% CIs); the last line is one JSON object.
+(CHANGELOG.md, 0.1.0), on the 96 seeded test episodes of
+results/levers/table2_20updates_lite.json (Table II as first trained), paired against its
+agents (normal-approximation 95% CIs); the last line is one JSON object.
 
     .venv/bin/python scripts/spend_budget.py
 """
@@ -34,7 +35,7 @@ pol.PolicyAgent.act = act
 a = EvalAgentsArgs(agents="src/activerir/assets/weights/policy-cpu.pt", episodes_per_scene=8,
                    out="/tmp/spend_budget_agents", reuse=False, threads=2)
 rep = evaluate_agents(a, progress=False)
-base = json.load(open("results/table2_test.json"))["agents"]
+base = json.load(open("results/levers/table2_20updates_lite.json"))["agents"]
 r = next(iter(rep["agents"].values()))
 fe = np.array([e["final_error"] for e in r["episodes"]])
 out = {"final_error_mean": float(fe.mean()), "samples_mean": r["samples_mean"],

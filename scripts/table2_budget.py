@@ -11,13 +11,14 @@ with the row in progress checkpointed, once ``--max-minutes`` of training have b
     python scripts/table2_budget.py --max-minutes 120          # and again until "all rows done"
 
 The runs' learning curves (JSON and PNG) and cards (``RUN.md``) are train-policy's own. A
-finished row's weights at the budget are kept as ``final.pt`` (small enough to commit; its
-``last.pt`` need not be); each row's ``final.pt`` is then published into the weights'
-``ablations/`` folder with ``activerir publish-policy`` and ``activerir reproduce`` re-scores
-Table II. Each invocation (``--dry-run`` too) rewrites ``--out-root``'s ``README.md`` (where
-every started row stands on its validation episodes) and ``learning_curves.png`` (every row's
-curves on one figure). The last line printed is one JSON object: each row's steps and whether
-it is done.
+finished row's weights at the budget are kept as ``final.pt`` (its ``last.pt`` without the
+optimizer); each row's ``final.pt`` is then scored on the test episodes with ``activerir
+eval-agents``, published into the weights' ``ablations/`` folder with ``activerir
+publish-policy`` (the same weights, one committed copy: ``final.pt`` itself is not committed)
+and ``activerir reproduce`` re-scores Table II. Each invocation (``--dry-run`` too) rewrites
+``--out-root``'s ``README.md`` (where every started row stands on its validation episodes)
+and ``learning_curves.png`` (every row's curves on one figure). The last line printed is one
+JSON object: each row's steps and whether it is done.
 """
 import argparse
 import json
@@ -133,9 +134,11 @@ def summarize(root: Path, rows: list[str], budget: int) -> dict[str, object]:
              "`learning_curve.json`: validation final STFT L1 on the rows' own seeded "
              "validation episodes (40, the same for every row). Every row starts from the "
              "same weights (its step 0; the uniform-sampling row samples on the fixed schedule, "
-             "so its step 0 scores otherwise). `last` is the weights at the end, `final.pt` of a "
-             "finished row, which Table II scores; `best` is the best validation point "
-             "(train-policy's `best.pt`, at step 0 when a row never beat its start).", "",
+             "so its step 0 scores otherwise). `last` is the weights at the end, a finished "
+             "row's `final.pt`, which Table II scores (published as "
+             "`src/activerir/assets/weights/ablations/policy-<reward>.pt`); `best` is the best "
+             "validation point (train-policy's `best.pt`, at step 0 when a row never beat its "
+             "start).", "",
              "| row | reward | steps | best (1e-3) | at steps | last (1e-3) | done |",
              "|---|---|---|---|---|---|---|"]
     for reward, rec in records.items():
