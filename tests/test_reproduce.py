@@ -39,6 +39,14 @@ def test_quick_report_has_both_tables_figures_and_claims(tiny_root, tmp_path, ca
         assert row.endswith("| holds |") == (top == "ActiveRIR (V+N+A)")
     assert "| pose and actuation noise costs ActiveRIR little" in text
     assert text.count("not trained") == len(untrained)
+    if t2:  # the report names the best row, and each trained row's budget from its card
+        top = min(t2, key=t2.__getitem__)
+        assert f"The best row: {top} ({t2[top] * 1e3:.3f}e-3)." in text
+    for label, steps in res["table_ii_steps"].items():
+        assert label in t2 and (steps is None or steps > 0)
+        if steps is not None:
+            assert f"| {steps:,} |" in next(ln for ln in text.splitlines()
+                                             if ln.startswith(f"| {label} |"))
     # every number in the table is the one measured: the random agent's row
     assert f"| random | {res['table_i']['random'] * 1e3:.3f} |" in text
     # the renderer curve has one value per context size, and it falls from 1 sample

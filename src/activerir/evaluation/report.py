@@ -159,10 +159,12 @@ def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,
     full = r.get("table_ii_agents", {}).get("activerir")
     lines += ["## Table II: reward ablations", "",
               "Each row is the policy trained with that reward (committed in the weights' "
-              "`ablations/` folder, its card says how); the last column is its final error "
+              "`ablations/` folder, its card says how; `RL steps` is its training's "
+              "environment steps, from its card); the last column is its final error "
               f"minus the full reward's row ({full}), paired over the same episodes.", "",
-              "| reward | paper | ours | policy | minus the full reward, 95% CI |",
-              "|---|---|---|---|---|"]
+              "| reward | paper | ours | policy | RL steps | minus the full reward, 95% CI |",
+              "|---|---|---|---|---|---|"]
+    steps = r.get("table_ii_steps", {})
     for label, v in r["table_ii"].items():
         ours = "not trained (no committed weights)" if v is None else f"{v * 1e3:.3f}"
         who = r.get("table_ii_agents", {}).get(ABLATIONS[label], "")
@@ -170,7 +172,13 @@ def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,
         diff = "" if pd is None or who == full else (
             f"{pd['mean'] * 1e3:+.3f} [{pd['ci95_low'] * 1e3:+.3f}, "
             f"{pd['ci95_high'] * 1e3:+.3f}]")
-        lines.append(f"| {label} | {PAPER_TABLE_II[label]} | {ours} | {who} | {diff} |")
+        n = steps.get(label)
+        lines.append(f"| {label} | {PAPER_TABLE_II[label]} | {ours} | {who} | "
+                     f"{'' if n is None else f'{n:,}'} | {diff} |")
+    t2 = {k: v for k, v in r["table_ii"].items() if v is not None}
+    if t2:
+        top = min(t2, key=t2.__getitem__)
+        lines += ["", f"The best row: {top} ({t2[top] * 1e3:.3f}e-3)."]
     f4 = r["fig4"]
     lines += ["", "## Figures", "", "Fig. 3, error against time step:", "",
               "![error vs step](fig3_error_vs_step.png)", "",

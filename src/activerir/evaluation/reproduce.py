@@ -147,6 +147,17 @@ def ablation_weights(weights_dir: str) -> dict[str, Path]:
     return found
 
 
+def trained_steps(weights: Path) -> int | None:
+    """The environment steps a published policy was trained for (its card's ``compute``,
+    every run of it, the run it was warm-started from not counted); ``None`` without a card."""
+    try:
+        card = json.loads(weights.with_suffix(".card.json").read_text())
+    except (OSError, ValueError):
+        return None
+    steps = (card.get("compute") or {}).get("steps")
+    return int(steps) if steps is not None else None
+
+
 def samples_to_match(sizes: list[int], errors: list[float], level: float) -> float | None:
     """Random-context size at which the renderer's error curve reaches ``level`` (log-linear
     interpolation between measured sizes); None if it never does."""
@@ -231,6 +242,8 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
         "policies": {n: policy_summary(report, n) for n in dict.fromkeys(
             ([policy] if policy else []) + list(by_reward.values()))},
         "table_ii_agents": by_reward,
+        "table_ii_steps": {label: trained_steps(ablations[r]) for label, r in ABLATIONS.items()
+                           if r in ablations},
         "table_ii_paired": {label: paired_stats(report, by_reward[r], by_reward["activerir"])
                             for label, r in ABLATIONS.items()
                             if r in by_reward and "activerir" in by_reward},
