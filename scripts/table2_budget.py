@@ -57,6 +57,8 @@ def main() -> None:
     ap.add_argument("--procs", type=int, default=2, help="torchrun processes (one per core)")
     ap.add_argument("--num-envs", type=int, default=8, help="environments per process")
     ap.add_argument("--rollout-steps", type=int, default=128)
+    ap.add_argument("--gamma", type=float, default=0.99,
+                    help="PPO discount of every row (train-policy --gamma)")
     ap.add_argument("--max-minutes", type=float, default=120.0,
                     help="training minutes this invocation may spend over all rows")
     ap.add_argument("--dry-run", action="store_true",
@@ -84,8 +86,8 @@ def main() -> None:
                    "--num-envs", str(a.num_envs), "--rollout-steps", str(a.rollout_steps),
                    "--init-from", a.init_from, "--reward-scale", "0.001", "--critic-lr", "1e-2",
                    "--val-episodes", "40", "--val-every", "50", "--checkpoint-minutes", "5",
-                   "--max-minutes", f"{left:.1f}", "--threads", "1", "--no-progress",
-                   "--resume"]
+                   "--gamma", str(a.gamma), "--max-minutes", f"{left:.1f}", "--threads", "1",
+                   "--no-progress", "--resume"]
             print(" ".join(cmd), file=sys.stderr, flush=True)
             if not a.dry_run:
                 env = {**os.environ, "OMP_NUM_THREADS": "1", "MALLOC_ARENA_MAX": "2"}

@@ -76,6 +76,33 @@ def test_gae_by_hand() -> None:
     assert torch.allclose(ret, expected + 0.5)
 
 
+def test_undiscounted_return_of_an_error_drop_does_not_depend_on_when_it_is_taken() -> None:
+    """The acoustic reward is the error's drop; with gamma 1 (and lambda 1) the return at the
+    start is the whole drop, the same for early and late samples; with the default 0.99 the
+    early episode's is larger, so PPO is paid for sampling early, not for a lower final error."""
+    steps = 150
+    early, late = torch.zeros(steps, 1), torch.zeros(steps, 1)
+    early[[2, 5]] = torch.tensor([[3.0], [1.0]])  # the same two drops, early or late
+    late[[140, 145]] = torch.tensor([[3.0], [1.0]])
+    dones = torch.zeros(steps, 1, dtype=torch.bool)
+    dones[-1] = True
+    zero = torch.zeros(steps, 1)
+
+    def start_return(rewards: torch.Tensor, gamma: float) -> float:
+        return float(compute_gae(rewards, zero, dones, torch.zeros(1), gamma, 1.0)[1][0, 0])
+
+    assert start_return(early, 1.0) == pytest.approx(start_return(late, 1.0)) == \
+        pytest.approx(4.0)
+    assert start_return(early, PPOConfig().gamma) > 3 * start_return(late, PPOConfig().gamma)
+
+
+@pytest.mark.parametrize("bad", [{"gamma": 0.0}, {"gamma": 1.01}, {"gae_lambda": -0.1},
+                                 {"gae_lambda": 1.5}])
+def test_ppo_config_refuses_a_discount_or_lambda_out_of_range(bad: dict) -> None:
+    with pytest.raises(ValueError, match="gamma"):
+        PPOConfig(**bad)
+
+
 def _gae_by_definition(rewards: torch.Tensor, values: torch.Tensor, dones: torch.Tensor,
                        last_value: torch.Tensor, gamma: float, lam: float) -> torch.Tensor:
     """A_t = sum_k (gamma lam)^k delta_{t+k} over the rest of t's episode (Schulman et al.,

@@ -118,6 +118,8 @@ class TrainPolicyArgs:
     clip: float = PPOConfig.clip  # PPO clip
     entropy_coef: float = PPOConfig.entropy_coef  # entropy bonus
     reward_scale: float = PPOConfig.reward_scale  # rewards are multiplied by this for learning
+    gamma: float = PPOConfig.gamma  # discount (1: the return is the episode's whole error drop)
+    gae_lambda: float = PPOConfig.gae_lambda  # GAE lambda
     critic_warmup: int = 0  # first updates train only the critic's head (after --init-from)
     critic_lr: float = 0.0  # the critic head's own learning rate (0: --lr)
     time_budget: int = EnvConfig.time_budget  # T
@@ -145,6 +147,7 @@ class TrainPolicyArgs:
         return PPOConfig(rollout_steps=self.rollout_steps, epochs=self.epochs,
                          minibatches=self.minibatches, lr=self.lr, clip=self.clip,
                          entropy_coef=self.entropy_coef, reward_scale=self.reward_scale,
+                         gamma=self.gamma, gae_lambda=self.gae_lambda,
                          critic_warmup=self.critic_warmup, critic_lr=self.critic_lr)
 
     def policy_config(self) -> PolicyConfig:

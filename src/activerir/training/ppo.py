@@ -51,7 +51,10 @@ class PPOConfig:
     max_grad_norm: float = 0.5
     """gradient norm clip"""
     gamma: float = 0.99
-    """discount"""
+    """discount. The acoustic reward is the drop of the error a sample brings, so its
+    undiscounted sum over an episode is the start's error minus the final one whenever the
+    samples are taken; below 1 the same drop is worth more early, which favours sampling early
+    over a lower final error (1: the return is the episode's whole drop)"""
     gae_lambda: float = 0.95
     """GAE lambda"""
     reward_scale: float = 0.01
@@ -67,6 +70,9 @@ class PPOConfig:
     and would otherwise steer the first updates with noise advantages; beyond the paper"""
 
     def __post_init__(self) -> None:
+        if not (0.0 < self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0):
+            raise ValueError(f"gamma {self.gamma} and gae_lambda {self.gae_lambda}: expected "
+                             "0 < gamma <= 1 and 0 <= gae_lambda <= 1")
         if not (self.critic_lr >= 0 and math.isfinite(self.critic_lr)):
             raise ValueError(f"critic_lr {self.critic_lr}: expected >= 0 (0: the actor's lr)")
         if self.rollout_steps < 1 or self.epochs < 1 or self.minibatches < 1:
