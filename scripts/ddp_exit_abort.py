@@ -10,7 +10,6 @@ the test now use). On two cores: none 4 of 40, barrier 1 of 40, del 0 of 100.
     python scripts/ddp_exit_abort.py del 100
 """
 import gc
-import os
 import sys
 from pathlib import Path
 
@@ -25,6 +24,7 @@ from activerir.training.distributed import (  # noqa: E402
     cleanup,
     free_port,
     init_distributed,
+    set_local_rank_env,
     shard,
     wrap_model,
 )
@@ -32,8 +32,7 @@ from activerir.training.distributed import (  # noqa: E402
 
 def worker(rank: int, port: int, order: str) -> None:
     torch.set_num_threads(1)
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
-                      WORLD_SIZE=str(WORLD), LOCAL_RANK=str(rank))
+    set_local_rank_env(rank, WORLD, port)
     info = init_distributed("gloo")
     try:
         args, target = make_batch()

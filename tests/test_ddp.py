@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import pytest
 import torch
 import torch.multiprocessing as mp
 
@@ -16,6 +17,7 @@ from activerir.training.distributed import (
     cleanup,
     free_port,
     init_distributed,
+    set_local_rank_env,
     shard,
     unwrap,
     wrap_model,
@@ -59,8 +61,7 @@ def sgd_step(model: torch.nn.Module, args: dict[str, torch.Tensor], target: torc
 
 def _worker(rank: int, port: int, out: str) -> None:
     torch.set_num_threads(1)
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
-                      WORLD_SIZE=str(WORLD), LOCAL_RANK=str(rank))
+    set_local_rank_env(rank, WORLD, port)
     info = init_distributed("gloo")
     try:
         assert info.distributed and info.rank == rank
@@ -110,8 +111,7 @@ def _renderer_worker(rank: int, port: int, args: dict, rng_out: str) -> None:
     from activerir.training.renderer import TrainRendererArgs, train_renderer
 
     torch.set_num_threads(1)
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
-                      WORLD_SIZE=str(WORLD), LOCAL_RANK=str(rank))
+    set_local_rank_env(rank, WORLD, port)
     train_renderer(TrainRendererArgs(**args))
     torch.save(torch.get_rng_state(), f"{rng_out}{rank}.pt")
 
@@ -132,3 +132,10 @@ def test_regression_each_rank_resumes_its_own_rng_state(tiny_root, tmp_path: Pat
     assert not torch.equal(states["whole", 0], states["whole", 1])  # the ranks differ
     for r in (0, 1):
         assert torch.equal(states["whole", r], states["cut", r]), r
+
+
+def test_a_local_rank_outside_the_world_is_refused_and_sets_nothing(monkeypatch):
+    monkeypatch.delenv("RANK", raising=False)
+    with pytest.raises(ValueError, match="rank 2 of world 2"):
+        set_local_rank_env(2, WORLD, free_port())
+    assert "RANK" not in os.environ

@@ -4,7 +4,6 @@ that resume and reproduce, and the trained policy as a rollout agent."""
 from __future__ import annotations
 
 import json
-import os
 from dataclasses import replace
 from pathlib import Path
 
@@ -15,7 +14,13 @@ import torch.multiprocessing as mp
 
 from activerir.io import StaleFileError
 from activerir.models.policy import ActiveRIRPolicy, PolicyConfig, load_policy, save_policy
-from activerir.training.distributed import DistInfo, cleanup, free_port, init_distributed
+from activerir.training.distributed import (
+    DistInfo,
+    cleanup,
+    free_port,
+    init_distributed,
+    set_local_rank_env,
+)
 from activerir.training.policy import TrainPolicyArgs, train_policy
 from activerir.training.ppo import PPOConfig, RolloutBuffer, compute_gae, ppo_update
 
@@ -240,8 +245,7 @@ CFG = PPOConfig(rollout_steps=5, epochs=1, minibatches=1, max_grad_norm=1e6)
 
 def _ddppo_worker(rank: int, port: int, out: str) -> None:
     torch.set_num_threads(1)
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
-                      WORLD_SIZE=str(WORLD), LOCAL_RANK=str(rank))
+    set_local_rank_env(rank, WORLD, port)
     info = init_distributed("gloo")
     try:
         policy, buf = _ddppo_buffer()

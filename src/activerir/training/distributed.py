@@ -145,6 +145,16 @@ def cleanup(info: DistInfo) -> None:
         dist.destroy_process_group()
 
 
+def set_local_rank_env(rank: int, world: int, port: int) -> None:
+    """Set, in this process, what ``torchrun`` would set for process ``rank`` of ``world`` on
+    this machine with its rendezvous at 127.0.0.1:``port`` (for ``mp.spawn`` workers; then
+    ``init_distributed`` or any training entry point joins the group)."""
+    if not 0 <= rank < world:
+        raise ValueError(f"rank {rank} of world {world}: expected 0 <= rank < world")
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
+                      WORLD_SIZE=str(world), LOCAL_RANK=str(rank))
+
+
 def free_port() -> int:
     """A TCP port on 127.0.0.1 that nothing listens on right now (for MASTER_PORT)."""
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
