@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from activerir.cli import main
-from activerir.evaluation.agents_eval import paired_stats, steps_to_reach
+from activerir.evaluation.agents_eval import paired_stats, settle_step, steps_to_reach
 from activerir.evaluation.reproduce import ABLATIONS, samples_to_match
 
 
@@ -44,9 +44,12 @@ def test_quick_report_has_both_tables_figures_and_claims(tiny_root, tmp_path, ca
         assert f"The best row: {top} ({t2[top] * 1e3:.3f}e-3)." in text
     for label, steps in res["table_ii_steps"].items():
         assert label in t2 and (steps is None or steps > 0)
+        row = next(ln for ln in text.splitlines() if ln.startswith(f"| {label} |"))
         if steps is not None:
-            assert f"| {steps:,} |" in next(ln for ln in text.splitlines()
-                                             if ln.startswith(f"| {label} |"))
+            assert f"| {steps:,} |" in row
+        # each trained row says when its error settles, within the episode
+        assert 0 <= res["table_ii_settle"][label] <= res["args"]["time_budget"]
+        assert f"| {res['table_ii_settle'][label]} |" in row
     # every number in the table is the one measured: the random agent's row
     assert f"| random | {res['table_i']['random'] * 1e3:.3f} |" in text
     # the renderer curve has one value per context size, and it falls from 1 sample
@@ -137,6 +140,14 @@ def test_paired_statistics() -> None:
 def test_curve_crossings() -> None:
     assert steps_to_reach([5.0, 4.0, 3.0, 3.0, 2.0], 3.0) == 2
     assert steps_to_reach([5.0, 4.0], 1.0) is None
+    # settled from the first step after the last value more than 5% over the final 2.0
+    assert settle_step([5.0, 2.2, 2.05, 2.09, 2.0]) == 2
+    assert settle_step([5.0, 2.2, 2.05, 2.09, 2.0], within=0.15) == 1
+    assert settle_step([2.0, 2.0]) == 0 and settle_step([3.0, 2.0]) == 1
+    with pytest.raises(ValueError, match="empty curve"):
+        settle_step([])
+    with pytest.raises(ValueError, match="fraction"):
+        settle_step([1.0], within=0.0)
     # error 8 at 10 samples, 4 at 100: error 6 is reached halfway on the log axis, ~31.6
     assert samples_to_match([1, 10, 100], [10.0, 8.0, 4.0], 6.0) == pytest.approx(10 ** 1.5)
     assert samples_to_match([1, 10], [10.0, 8.0], 2.0) is None

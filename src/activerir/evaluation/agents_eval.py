@@ -290,6 +290,17 @@ def steps_to_reach(curve: list[float], level: float) -> int | None:
     return int(hit[0]) if len(hit) else None
 
 
+def settle_step(curve: list[float], within: float = 0.05) -> int:
+    """The first time step from which ``curve`` (error after t steps) stays within ``within``
+    (a fraction) of its last value: when an agent has, in effect, spent its samples."""
+    if not curve:
+        raise ValueError("an empty curve has no settling step")
+    if not 0.0 < within < 1.0:
+        raise ValueError(f"within={within}: expected a fraction in (0, 1)")
+    above = np.flatnonzero(np.asarray(curve) > curve[-1] * (1.0 + within))
+    return int(above[-1]) + 1 if len(above) else 0
+
+
 def policy_summary(report: dict[str, Any], policy: str) -> dict[str, Any]:
     """What the policy issue asks of a policy: paired differences to every other agent, its
     final error over Random's, and the first step its mean curve reaches Uniform's final."""

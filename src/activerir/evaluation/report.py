@@ -160,11 +160,14 @@ def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,
     lines += ["## Table II: reward ablations", "",
               "Each row is the policy trained with that reward (committed in the weights' "
               "`ablations/` folder, its card says how; `RL steps` is its training's "
-              "environment steps, from its card); the last column is its final error "
+              "environment steps, from its card; `settles` is the first step from which "
+              "its mean error stays within 5% of its final value, about when it has spent "
+              "its samples); the last column is its final error "
               f"minus the full reward's row ({full}), paired over the same episodes.", "",
-              "| reward | paper | ours | policy | RL steps | minus the full reward, 95% CI |",
-              "|---|---|---|---|---|---|"]
-    steps = r.get("table_ii_steps", {})
+              "| reward | paper | ours | policy | RL steps | settles | "
+              "minus the full reward, 95% CI |",
+              "|---|---|---|---|---|---|---|"]
+    steps, settle = r.get("table_ii_steps", {}), r.get("table_ii_settle", {})
     for label, v in r["table_ii"].items():
         ours = "not trained (no committed weights)" if v is None else f"{v * 1e3:.3f}"
         who = r.get("table_ii_agents", {}).get(ABLATIONS[label], "")
@@ -174,7 +177,7 @@ def _readme(r: dict[str, Any], table_i: str, paired: str, a: ReproduceArgs,
             f"{pd['ci95_high'] * 1e3:+.3f}]")
         n = steps.get(label)
         lines.append(f"| {label} | {PAPER_TABLE_II[label]} | {ours} | {who} | "
-                     f"{'' if n is None else f'{n:,}'} | {diff} |")
+                     f"{'' if n is None else f'{n:,}'} | {settle.get(label, '')} | {diff} |")
     t2 = {k: v for k, v in r["table_ii"].items() if v is not None}
     if t2:
         top = min(t2, key=t2.__getitem__)

@@ -179,6 +179,7 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
         paired_table,
         plot_curves,
         policy_summary,
+        settle_step,
     )
     from activerir.evaluation.renderer_eval import EvalSettings, evaluate, model_factory
 
@@ -244,6 +245,8 @@ def run_reproduce(a: ReproduceArgs) -> dict[str, Any]:
         "table_ii_agents": by_reward,
         "table_ii_steps": {label: trained_steps(ablations[r]) for label, r in ABLATIONS.items()
                            if r in ablations},
+        "table_ii_settle": {label: settle_step(report["agents"][by_reward[r]]["curve_mean"])
+                            for label, r in ABLATIONS.items() if r in by_reward},
         "table_ii_paired": {label: paired_stats(report, by_reward[r], by_reward["activerir"])
                             for label, r in ABLATIONS.items()
                             if r in by_reward and "activerir" in by_reward},
