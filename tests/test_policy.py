@@ -467,6 +467,18 @@ def test_agent_labels_name_policies_by_run_or_file() -> None:
     assert agent_label("my_agent.pt") == "policy-my_agent"
 
 
+def test_checkpoints_of_one_run_get_labels_apart_and_true_clashes_are_refused() -> None:
+    from activerir.agents.rollout import agent_labels
+
+    labels = agent_labels(["frontier", "runs/guided/best.pt", "runs/guided/last.pt",
+                           "runs/other/last.pt"])
+    assert labels == {"frontier": "frontier", "runs/guided/best.pt": "policy-guided-best",
+                      "runs/guided/last.pt": "policy-guided-last",
+                      "runs/other/last.pt": "policy-other"}
+    with pytest.raises(ValueError, match="both be reported as 'policy-guided-last'"):
+        agent_labels(["a/guided/last.pt", "b/guided/last.pt"])
+
+
 def test_frozen_features_read_a_lite_renderers_pooled_inputs():
     from activerir.models.fsrir import FSRIR, FSRIRConfig, echo_input
 

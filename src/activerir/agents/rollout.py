@@ -39,6 +39,24 @@ def agent_label(agent_name: str) -> str:
     return path.stem if path.stem.startswith("policy") else f"policy-{path.stem}"
 
 
+def agent_labels(agent_names: Sequence[str]) -> dict[str, str]:
+    """Each agent's label (:func:`agent_label`), told apart where several checkpoints of one
+    run folder are given (``best.pt`` and ``last.pt``: ``policy-<run>-best``,
+    ``policy-<run>-last``). Results go by label, so two agents under one would be one row:
+    names that stay alike (one file given twice, two folders of one name) are refused."""
+    base = {name: agent_label(name) for name in agent_names}
+    shared = {label for label in base.values() if list(base.values()).count(label) > 1}
+    out = {name: f"{label}-{Path(name).stem}" if label in shared and is_policy_path(name)
+           else label for name, label in base.items()}
+    seen: dict[str, str] = {}
+    for name, label in out.items():
+        other = seen.setdefault(label, name)
+        if other != name:
+            raise ValueError(f"--agents: {other} and {name} would both be reported as "
+                             f"{label!r}; copy one to a file of another name")
+    return out
+
+
 def run_episode(env: ActiveAcousticSamplingEnv, agent_name: str, seed: int,
                 model: AcousticModel, scene_id: str | None = None) -> dict[str, Any]:
     """One episode of a fresh ``agent_name`` agent, seeded ``seed`` (in scene ``scene_id``

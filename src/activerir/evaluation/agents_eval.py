@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from activerir.agents import expand_agents, is_policy_path, make_agent
-from activerir.agents.rollout import agent_label
+from activerir.agents.rollout import agent_labels
 from activerir.data.acoustic_model import AcousticModel
 from activerir.env.config import EnvConfig, PoseNoise
 from activerir.env.environment import ActiveAcousticSamplingEnv
@@ -55,6 +55,7 @@ class EvalAgentsArgs:
     context_poses: str = "true"  # the renderer's sample poses: true, or reading (the agent's)
     episode_curves: bool = True  # each episode's error curve in OUT.json (off: means only)
     threads: int = 0  # torch threads (0: torch's default); 1 when evaluations run side by side
+    progress: bool = True  # a progress bar over the episodes
 
 
 ORACLE = "oracle"
@@ -193,12 +194,7 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
     from activerir.models.acoustic import acoustic_model_from_spec
 
     names = expand_eval_agents(a.agents)
-    seen: dict[str, str] = {}
-    for name in names:  # results go by label: two agents under one would be one row
-        other = seen.setdefault(agent_label(name), name)
-        if other != name:
-            raise ValueError(f"--agents: {other} and {name} would both be reported as "
-                             f"{agent_label(name)!r}; copy one to a file of another name")
+    label = agent_labels(names)
     if a.episodes_per_scene < 1:
         raise ValueError(f"episodes_per_scene={a.episodes_per_scene}: expected at least 1")
     if a.threads < 0:
@@ -229,8 +225,8 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
     for name in names:
         akey = agent_key(name)
         if akey in done:  # the same agent on the same episodes: kept, not run again
-            report["agents"][agent_label(name)] = {**done[akey], "spec": name}
-            report["reused"].append(agent_label(name))
+            report["agents"][label[name]] = {**done[akey], "spec": name}
+            report["reused"].append(label[name])
             bar.update(len(plan))
             continue
         eps = []
@@ -238,7 +234,7 @@ def evaluate_agents(a: EvalAgentsArgs, progress: bool = True) -> dict[str, Any]:
             eps.append(run_agent_episode(env, name, seed, sid, model, a.context_poses))
             bar.update()
         final = np.array([e["final_error"] for e in eps])
-        report["agents"][agent_label(name)] = {
+        report["agents"][label[name]] = {
             "spec": name, "agent_key": akey, "episodes": eps,
             "final_error_mean": float(final.mean()),
             "final_error_sem": float(final.std(ddof=1) / np.sqrt(len(final)))
@@ -395,7 +391,7 @@ def without_episode_curves(report: dict[str, Any], keep: Iterable[str] = ()) -> 
 
 def cmd_eval_agents(a: EvalAgentsArgs) -> int:
     try:
-        report = evaluate_agents(a)
+        report = evaluate_agents(a, progress=a.progress)
     except (FileNotFoundError, ValueError) as exc:
         raise SystemExit(str(exc)) from None
     out = Path(a.out)
