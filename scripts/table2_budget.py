@@ -59,8 +59,14 @@ def main() -> None:
     ap.add_argument("--rollout-steps", type=int, default=128)
     ap.add_argument("--gamma", type=float, default=0.99,
                     help="PPO discount of every row (train-policy --gamma)")
+    ap.add_argument("--gae-lambda", type=float, default=0.95,
+                    help="GAE's lambda of every row (train-policy --gae-lambda; 1: the "
+                         "returns themselves, no bootstrapped critic in the advantages)")
     ap.add_argument("--max-minutes", type=float, default=120.0,
                     help="training minutes this invocation may spend over all rows")
+    ap.add_argument("--compare-root", default="",
+                    help="also draw the same rows of another out-root (another setting) in "
+                         "the summary's table and figure")
     ap.add_argument("--dry-run", action="store_true",
                     help="print the commands (and refresh the summary) only")
     a = ap.parse_args()
@@ -86,7 +92,8 @@ def main() -> None:
                    "--num-envs", str(a.num_envs), "--rollout-steps", str(a.rollout_steps),
                    "--init-from", a.init_from, "--reward-scale", "0.001", "--critic-lr", "1e-2",
                    "--val-episodes", "40", "--val-every", "50", "--checkpoint-minutes", "5",
-                   "--gamma", str(a.gamma), "--max-minutes", f"{left:.1f}", "--threads", "1",
+                   "--gamma", str(a.gamma), "--gae-lambda", str(a.gae_lambda),
+                   "--max-minutes", f"{left:.1f}", "--threads", "1",
                    "--no-progress", "--resume"]
             print(" ".join(cmd), file=sys.stderr, flush=True)
             if not a.dry_run:
@@ -101,7 +108,8 @@ def main() -> None:
             export_final(out)
         status[reward] = {"steps": row_steps(out), "done": done,
                           "final": str(out / FINAL) if (out / FINAL).exists() else None}
-    summary = summarize(Path(a.out_root), rows, updates * per_update)
+    summary = summarize(Path(a.out_root), rows, updates * per_update,
+                        Path(a.compare_root) if a.compare_root else None)
     print(json.dumps({"steps_per_row": updates * per_update, "rows": status,
                       "all_done": all(s["done"] for s in status.values()), **summary}))
 
@@ -119,15 +127,20 @@ def export_final(out: Path) -> Path:
     return save_slim(out / FINAL, policy, extra)
 
 
-def summarize(root: Path, rows: list[str], budget: int) -> dict[str, object]:
+def summarize(root: Path, rows: list[str], budget: int,
+              compare: Path | None = None) -> dict[str, object]:
     """Every started row's validation curve on one figure (``learning_curves.png``) and a
-    table of where each stands (``README.md``), both under ``root``; their paths."""
-    records = {}
-    for reward in rows:
-        try:
-            records[reward] = load_curves(root / reward / CURVE_JSON)
-        except ValueError:
-            continue  # not started
+    table of where each stands (``README.md``), both under ``root``; their paths. With
+    ``compare``, the same rows under that out-root too, labelled by its folder name."""
+    records, folders = {}, {}
+    for where in (root, compare) if compare is not None else (root,):
+        for reward in rows:
+            key = reward if compare is None else f"{reward} ({where.name})"
+            try:
+                records[key] = load_curves(where / reward / CURVE_JSON)
+            except ValueError:
+                continue  # not started
+            folders[key] = where / reward
     if not records:
         return {}
     label = {v: k for k, v in ABLATIONS.items()}
@@ -145,13 +158,15 @@ def summarize(root: Path, rows: list[str], budget: int) -> dict[str, object]:
              "|---|---|---|---|---|---|---|"]
     for reward, rec in records.items():
         val = rec["val"]
-        finished = row_steps(root / reward)  # 0 until the row's run has ended once
+        finished = row_steps(folders[reward])  # 0 until the row's run has ended once
         done = finished >= budget
         steps = max([finished] + [int(r["steps"]) for r in rec["train"]])
         best = min(val, key=lambda r: r["val_final_error"]) if val else None
         cells = ([f"{best['val_final_error'] * 1e3:.3f}", f"{int(best['steps']):,}",
                   f"{val[-1]['val_final_error'] * 1e3:.3f}"] if best else ["", "", ""])
-        lines.append(f"| {label.get(reward, reward)} | {reward} | {steps:,} | "
+        name = reward.split(" (")[0]
+        where = "" if compare is None else f" ({folders[reward].parent.name})"
+        lines.append(f"| {label.get(name, name)}{where} | {name} | {steps:,} | "
                      + " | ".join(cells) + f" | {'yes' if done else 'no'} |")
     png = plot_curves(records, root / "learning_curves.png")
     lines += ["", "![validation curves of every row](learning_curves.png)", ""]

@@ -248,6 +248,40 @@ def test_early_head_learns_a_per_bin_gain_of_the_first_frames(scene) -> None:
                        x, pred[..., :4], pred[..., :4])
 
 
+def test_a_split_early_head_fits_its_later_frames_and_keeps_the_first_heads(scene) -> None:
+    """A second early head over frames 4-8 (``early_split`` 4) fitted alone learns a per-bin
+    gain there, while the first head's frames keep exactly what that head gave them; a split
+    outside the head is refused."""
+    from activerir.training.level_fit import fit_early_head
+
+    d, mags = scene
+    base = MeanEchoModel(spec_profile=d.spec_profile)
+    grid = CellGrid.for_profile(d.spec_profile)
+    x, pred_lv, _, mask, contexts = _examples(d, mags, base, grid, gain=0.0)
+    q = eval_queries(d)
+    pred = np.concatenate([np.asarray(base.predict(c, q), np.float32) for c in contexts])
+    want = np.where(np.arange(grid.f_edges[-1])[:, None] % 2 == 0, 2.0, 0.5)  # (F, 1)
+    cfg = LevelConfig(epochs=1, batch=32, hidden=32, early_frames=8, early_split=4,
+                      early_epochs=80)
+    net = fit_level_net(x, pred_lv, pred_lv, mask, grid, cfg)
+    fit_early_head(net, x, pred[..., :8], pred[..., :8] * 0.5)  # both heads: x0.5
+    first = net.early_gains(torch.as_tensor(x))[..., :4].clone()
+    target = pred[..., :8] * np.concatenate([np.full((grid.f_edges[-1], 4), 9.0),
+                                             np.repeat(want, 4, axis=1)], axis=1)
+    fit_early_head(net, x, pred[..., :8], target, late_only=True)
+    assert torch.equal(net.early_gains(torch.as_tensor(x))[..., :4], first)
+    ratio = (LevelCorrectedModel(base, net).predict(contexts[0], q)
+             / base.predict(contexts[0], q))
+    assert np.allclose(ratio[..., :4], 0.5, rtol=0.15)
+    assert np.allclose(ratio[..., 4:8].mean(axis=(0, 1, 3)), want[:, 0], rtol=0.15)
+    assert np.allclose(ratio[..., 8:], 1.0, atol=0.05)
+    with pytest.raises(ValueError, match="early_split 8"):
+        LevelNet(x.shape[1], grid, LevelConfig(early_frames=8, early_split=8))
+    with pytest.raises(ValueError, match="split early head"):
+        fit_early_head(fit_level_net(x, pred_lv, pred_lv, mask, grid, LevelConfig(
+            epochs=1, early_frames=4)), x, pred[..., :4], pred[..., :4], late_only=True)
+
+
 def test_fit_level_writes_a_renderer_with_its_card(tiny_root, tmp_path) -> None:
     """``activerir fit-level`` end to end on the tiny dataset: the corrector (routes and early
     head) loads as a renderer over the committed FS-RIR, changes its prediction, and its card

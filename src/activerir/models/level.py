@@ -298,6 +298,7 @@ class LevelConfig:
     routes: bool = False  # features of the shared room and the route (level-cpu v2 on)
     early_frames: int = 0  # first frames also given a gain per frequency bin (an early head)
     early_epochs: int = 10  # the early head's passes over the low-noise examples
+    early_split: int = 0  # frames from this one on get a second early head (0: one head)
     route_res: float = ROUTE_RES_M  # the route search's floor grid cell (m; level-cpu v2 0.25)
 
 
@@ -316,12 +317,16 @@ class LevelNet(nn.Module):
         nn.init.zeros_(self.net[-1].weight)
         nn.init.zeros_(self.net[-1].bias)
         self.early: nn.Module | None = None
+        self.early_late: nn.Module | None = None  # frames from early_split on, if split
+        split = config.early_split
         if config.early_frames:  # (2, F, early_frames) gains per bin, on top of the cells'
-            self.early = nn.Sequential(
-                nn.Linear(in_dim, h), nn.SiLU(), nn.Linear(h, h), nn.SiLU(),
-                nn.Linear(h, 2 * grid.f_edges[-1] * config.early_frames))
-            nn.init.zeros_(self.early[-1].weight)
-            nn.init.zeros_(self.early[-1].bias)
+            if not 0 <= split < config.early_frames:
+                raise ValueError(f"early_split {split}: expected 0 (one head) or a frame "
+                                 f"before early_frames {config.early_frames}")
+            self.early = _head(in_dim, h, 2 * grid.f_edges[-1] * (split or config.early_frames))
+            if split:
+                self.early_late = _head(in_dim, h,
+                                        2 * grid.f_edges[-1] * (config.early_frames - split))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:  # (B, D) -> (B, 2, nf, nt)
         nf, nt = self.grid.shape
@@ -334,14 +339,18 @@ class LevelNet(nn.Module):
         return g
 
     def early_gains(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, D) -> (B, 2, F, early_frames) log gains of the early head, capped as the cells'
-        (all zero for a net without one)."""
+        """(B, D) -> (B, 2, F, early_frames) log gains of the early head (its second head's
+        frames from ``early_split`` on), capped as the cells' (all zero for a net without
+        one)."""
         e = self.config.early_frames
         if self.early is None:
             return x.new_zeros(len(x), 2, self.grid.f_edges[-1], e)
-        g = self.early((x - self.mu) / self.sd)
-        g = self.config.max_gain * torch.tanh(g / self.config.max_gain)
-        return g.view(-1, 2, self.grid.f_edges[-1], e)
+        z = (x - self.mu) / self.sd
+        n_f = self.grid.f_edges[-1]
+        g = self.early(z).view(len(x), 2, n_f, -1)
+        if self.early_late is not None:
+            g = torch.cat([g, self.early_late(z).view(len(x), 2, n_f, -1)], dim=-1)
+        return self.config.max_gain * torch.tanh(g / self.config.max_gain)
 
     def save(self, path: str | Path, meta: dict[str, object]) -> Path:
         from activerir.io import atomic_path
@@ -379,6 +388,15 @@ class LevelNet(nn.Module):
                 if name.endswith(".weight"):
                     v.copy_(v.half().float())
         return self
+
+
+def _head(in_dim: int, hidden: int, out: int) -> nn.Sequential:
+    """An early head's MLP, starting at no gain."""
+    head = nn.Sequential(nn.Linear(in_dim, hidden), nn.SiLU(), nn.Linear(hidden, hidden),
+                         nn.SiLU(), nn.Linear(hidden, out))
+    nn.init.zeros_(head[-1].weight)
+    nn.init.zeros_(head[-1].bias)
+    return head
 
 
 def default_level() -> Path | None:

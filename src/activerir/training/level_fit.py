@@ -58,17 +58,24 @@ def fit_level_net(x: np.ndarray, pred_lv: np.ndarray, gt_lv: np.ndarray, mask: n
 
 
 def fit_early_head(net: LevelNet, x: np.ndarray, pred_early: np.ndarray, gt_early: np.ndarray,
-                   progress: bool = False) -> LevelNet:
+                   progress: bool = False, late_only: bool = False) -> LevelNet:
     """Fit ``net``'s early head (its cells fitted, left as they are) on features ``x`` (N, D),
     the prediction with the cells' gains applied ``pred_early`` and the low-noise truth
-    ``gt_early`` (N, 2, F, early_frames), minimising their mean L1 (the metric on those bins)."""
+    ``gt_early`` (N, 2, F, early_frames), minimising their mean L1 (the metric on those bins).
+    ``late_only``: fit only the second head of a split one (``LevelConfig.early_split``), on
+    its frames, the first head left as it is."""
     if net.early is None:
         raise ValueError("fit_early_head: the net has no early head (LevelConfig.early_frames 0)")
+    if late_only and net.early_late is None:
+        raise ValueError("fit_early_head: late_only needs a split early head "
+                         "(LevelConfig.early_split)")
     config = net.config
     torch.manual_seed(config.seed + 1)
+    first = config.early_split if late_only else 0
     xt, pt, gt = (torch.as_tensor(a, dtype=torch.float32) for a in (x, pred_early, gt_early))
-    opt = torch.optim.AdamW(net.early.parameters(), lr=config.lr,
-                            weight_decay=config.weight_decay)
+    heads = [net.early_late] if late_only else [net.early, net.early_late]
+    opt = torch.optim.AdamW([q for h in heads if h is not None for q in h.parameters()],
+                            lr=config.lr, weight_decay=config.weight_decay)
     batch = min(config.batch, len(xt))
     steps = config.early_epochs * max(1, len(xt) // batch)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
@@ -81,7 +88,8 @@ def fit_early_head(net: LevelNet, x: np.ndarray, pred_early: np.ndarray, gt_earl
         perm = torch.randperm(len(xt), generator=gen)
         for i in range(0, len(xt) - batch + 1, batch):
             b = perm[i:i + batch]
-            loss = (pt[b] * net.early_gains(xt[b]).exp() - gt[b]).abs().mean()
+            gain = net.early_gains(xt[b])[..., first:]
+            loss = (pt[b, ..., first:] * gain.exp() - gt[b, ..., first:]).abs().mean()
             opt.zero_grad()
             loss.backward()
             opt.step()
