@@ -59,6 +59,8 @@ def main() -> None:
     ap.add_argument("--rollout-steps", type=int, default=128)
     ap.add_argument("--gamma", type=float, default=0.99,
                     help="PPO discount of every row (train-policy --gamma)")
+    ap.add_argument("--entropy-coef", type=float, default=0.01,
+                    help="the entropy bonus of every row (train-policy --entropy-coef)")
     ap.add_argument("--gae-lambda", type=float, default=0.95,
                     help="GAE's lambda of every row (train-policy --gae-lambda; 1: the "
                          "returns themselves, no bootstrapped critic in the advantages)")
@@ -93,6 +95,7 @@ def main() -> None:
                    "--init-from", a.init_from, "--reward-scale", "0.001", "--critic-lr", "1e-2",
                    "--val-episodes", "40", "--val-every", "50", "--checkpoint-minutes", "5",
                    "--gamma", str(a.gamma), "--gae-lambda", str(a.gae_lambda),
+                   "--entropy-coef", str(a.entropy_coef),
                    "--max-minutes", f"{left:.1f}", "--threads", "1",
                    "--no-progress", "--resume"]
             print(" ".join(cmd), file=sys.stderr, flush=True)
