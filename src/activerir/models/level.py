@@ -346,10 +346,10 @@ class LevelNet(nn.Module):
         if self.early is None:
             return x.new_zeros(len(x), 2, self.grid.f_edges[-1], e)
         z = (x - self.mu) / self.sd
-        n_f = self.grid.f_edges[-1]
-        g = self.early(z).view(len(x), 2, n_f, -1)
+        n_f, split = self.grid.f_edges[-1], self.config.early_split
+        g = self.early(z).view(len(x), 2, n_f, split or e)
         if self.early_late is not None:
-            g = torch.cat([g, self.early_late(z).view(len(x), 2, n_f, -1)], dim=-1)
+            g = torch.cat([g, self.early_late(z).view(len(x), 2, n_f, e - split)], dim=-1)
         return self.config.max_gain * torch.tanh(g / self.config.max_gain)
 
     def save(self, path: str | Path, meta: dict[str, object]) -> Path:
