@@ -79,17 +79,17 @@ def test_bad_agent_names_are_refused(tiny_root, tmp_path) -> None:
         evaluate_agents(_args(tiny_root, agents="smart"), progress=False)
     with pytest.raises(ValueError, match="no such policy checkpoint"):
         evaluate_agents(_args(tiny_root, agents=str(tmp_path / "p.pt")), progress=False)
-    # a run's best.pt and last.pt go by the run's name: both at once would be one row
+    # results go by label: two runs of one name, each its last.pt, would be one row
     import shutil
 
     from activerir.models.pretrained import DEFAULT_POLICY
 
-    run = tmp_path / "policy-x"
-    run.mkdir()
-    for f in ("best.pt", "last.pt"):
-        shutil.copy(DEFAULT_POLICY, run / f)
-    with pytest.raises(ValueError, match="both be reported as 'policy-x'"):
-        evaluate_agents(_args(tiny_root, agents=f"{run / 'best.pt'},{run / 'last.pt'}"),
+    runs = [tmp_path / where / "policy-x" for where in ("a", "b")]
+    for run in runs:
+        run.mkdir(parents=True)
+        shutil.copy(DEFAULT_POLICY, run / "last.pt")
+    with pytest.raises(ValueError, match="both be reported as 'policy-x-last'"):
+        evaluate_agents(_args(tiny_root, agents=",".join(str(r / "last.pt") for r in runs)),
                         progress=False)
 
 
