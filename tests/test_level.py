@@ -222,13 +222,10 @@ def test_corrected_reward_by_view_id_equals_predict(tiny_root, routes) -> None:
             lambda v: probe)
 
 
-def test_early_head_learns_a_per_bin_gain_of_the_first_frames(scene) -> None:
-    """An early head learns a gain that varies bin by bin in the first frames (below 500 Hz
-    x2, above x0.5), which the cells' four frequency bands cannot express, and leaves the
-    frames after it alone."""
-    from activerir.models.level import EARLY_FRAMES
-    from activerir.training.level_fit import fit_early_head
-
+def _early_case(scene):
+    """A mean-echo base on ``scene``, its examples with nothing for the cells to learn, its
+    predictions of the evaluation queries in every context, and a per-bin gain (below 500 Hz
+    x2, above x0.5: nothing four frequency bands can express) for an early head to learn."""
     d, mags = scene
     base = MeanEchoModel(spec_profile=d.spec_profile)
     grid = CellGrid.for_profile(d.spec_profile)
@@ -236,6 +233,17 @@ def test_early_head_learns_a_per_bin_gain_of_the_first_frames(scene) -> None:
     q = eval_queries(d)
     pred = np.concatenate([np.asarray(base.predict(c, q), np.float32) for c in contexts])
     want = np.where(np.arange(grid.f_edges[-1])[:, None] % 2 == 0, 2.0, 0.5)  # (F, 1)
+    return base, grid, x, pred_lv, mask, contexts, q, pred, want
+
+
+def test_early_head_learns_a_per_bin_gain_of_the_first_frames(scene) -> None:
+    """An early head learns a gain that varies bin by bin in the first frames (below 500 Hz
+    x2, above x0.5), which the cells' four frequency bands cannot express, and leaves the
+    frames after it alone."""
+    from activerir.models.level import EARLY_FRAMES
+    from activerir.training.level_fit import fit_early_head
+
+    base, grid, x, pred_lv, mask, contexts, q, pred, want = _early_case(scene)
     cfg = LevelConfig(epochs=1, batch=32, hidden=32, early_frames=EARLY_FRAMES, early_epochs=80)
     net = fit_level_net(x, pred_lv, pred_lv, mask, grid, cfg)  # cells: nothing to learn
     fit_early_head(net, x, pred[..., :EARLY_FRAMES], pred[..., :EARLY_FRAMES] * want)
@@ -254,13 +262,7 @@ def test_a_split_early_head_fits_its_later_frames_and_keeps_the_first_heads(scen
     outside the head is refused."""
     from activerir.training.level_fit import fit_early_head
 
-    d, mags = scene
-    base = MeanEchoModel(spec_profile=d.spec_profile)
-    grid = CellGrid.for_profile(d.spec_profile)
-    x, pred_lv, _, mask, contexts = _examples(d, mags, base, grid, gain=0.0)
-    q = eval_queries(d)
-    pred = np.concatenate([np.asarray(base.predict(c, q), np.float32) for c in contexts])
-    want = np.where(np.arange(grid.f_edges[-1])[:, None] % 2 == 0, 2.0, 0.5)  # (F, 1)
+    base, grid, x, pred_lv, mask, contexts, q, pred, want = _early_case(scene)
     cfg = LevelConfig(epochs=1, batch=32, hidden=32, early_frames=8, early_split=4,
                       early_epochs=80)
     net = fit_level_net(x, pred_lv, pred_lv, mask, grid, cfg)
