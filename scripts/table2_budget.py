@@ -167,7 +167,7 @@ def summarize(root: Path, rows: list[str], budget: int,
         best = min(val, key=lambda r: r["val_final_error"]) if val else None
         cells = ([f"{best['val_final_error'] * 1e3:.3f}", f"{int(best['steps']):,}",
                   f"{val[-1]['val_final_error'] * 1e3:.3f}"] if best else ["", "", ""])
-        name = reward.split(" (")[0]
+        name = folders[reward].name  # the reward, without the out-root's label
         where = "" if compare is None else f" ({folders[reward].parent.name})"
         lines.append(f"| {label.get(name, name)}{where} | {name} | {steps:,} | "
                      + " | ".join(cells) + f" | {'yes' if done else 'no'} |")
